@@ -1,0 +1,3 @@
+# Link health of every Swarmlink node. frame_id of header: empty.
+std_msgs/Header header
+LinkHealth[] nodes

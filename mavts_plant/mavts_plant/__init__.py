@@ -1,0 +1,1 @@
+"""Simulated MAVTS plant (load + quadrotors, ROS-free core), offline simulator and the plant node."""
