@@ -1,0 +1,102 @@
+"""Node plumbing shared by every MAVTS node: parameters and QoS profiles.
+
+Each node declares its parameters once, from a table of :class:`ParamSpec`
+(name, default, unit, description, range), and gets back a plain dict of
+validated values to freeze into its core's settings dataclass. A value out
+of range at start-up is refused with the parameter's name, value and bound
+(:class:`ParameterError`); the node's ``main`` turns it into exit code 2.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+# Control data: the newest sample matters, a late one is worthless, so no
+# retransmission backlog (best effort, depth 1 on the subscriber side too).
+CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
+# Commands and references must arrive: reliable; a late joiner gets the last one.
+COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# Diagnostics and logs for people and recorders: reliable, a short queue.
+DIAGNOSTIC_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                            reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+# Operator inputs (goal, joystick): reliable, a few in flight.
+OPERATOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
+                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+
+class ParameterError(ValueError):
+    """A node parameter is out of its range or of the wrong type."""
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One node parameter: default, unit, meaning and admissible range.
+
+    ``low``/``high`` bound numbers (inclusive); ``choices`` bounds strings.
+    """
+
+    name: str
+    default: Any
+    unit: str
+    description: str
+    low: float | None = None
+    high: float | None = None
+    choices: tuple[str, ...] = ()
+
+    def descriptor(self) -> ParameterDescriptor:
+        text = f"{self.description} [{self.unit}]" if self.unit else self.description
+        if self.choices:
+            text += f" (one of: {', '.join(self.choices)})"
+        descriptor = ParameterDescriptor(name=self.name, description=text)
+        # rclpy ranges need both ends and a step; they show in `ros2 param describe`.
+        if isinstance(self.default, bool) or self.low is None or self.high is None:
+            return descriptor
+        if isinstance(self.default, int):
+            descriptor.integer_range = [IntegerRange(from_value=int(self.low), to_value=int(self.high), step=0)]
+        elif isinstance(self.default, float):
+            descriptor.floating_point_range = [FloatingPointRange(from_value=float(self.low),
+                                                                  to_value=float(self.high), step=0.0)]
+        return descriptor
+
+    def check(self, value: Any) -> Any:
+        if self.choices and value not in self.choices:
+            raise ParameterError(f"parameter '{self.name}' = {value!r} is not one of {self.choices}")
+        values = value if isinstance(value, (list, tuple)) else [value]
+        for item in values:
+            if isinstance(item, (int, float)) and not isinstance(item, bool):
+                if not math.isfinite(float(item)):
+                    raise ParameterError(f"parameter '{self.name}' = {value!r} must be finite")
+                if self.low is not None and item < self.low:
+                    raise ParameterError(f"parameter '{self.name}' = {value!r} is below its bound {self.low} {self.unit}")
+                if self.high is not None and item > self.high:
+                    raise ParameterError(f"parameter '{self.name}' = {value!r} is above its bound {self.high} {self.unit}")
+        return value
+
+
+def declare_parameters(node: Node, specs: Sequence[ParamSpec]) -> dict[str, Any]:
+    """Declare every parameter once and return their validated values by name."""
+    values: dict[str, Any] = {}
+    for spec in specs:
+        try:
+            parameter = node.declare_parameter(spec.name, spec.default, spec.descriptor())
+        except Exception as error:  # rclpy raises its own types for range/type failures
+            raise ParameterError(f"parameter '{spec.name}': {error}") from error
+        values[spec.name] = spec.check(parameter.value)
+    return values
+
+
+def parameter_table_markdown(specs: Sequence[ParamSpec]) -> str:
+    """The README's parameter table of one node."""
+    rows = ["| parameter | default | unit | range | meaning |", "| --- | --- | --- | --- | --- |"]
+    for spec in specs:
+        bound = ", ".join(spec.choices) if spec.choices else (
+            f"[{spec.low}, {spec.high}]" if spec.low is not None or spec.high is not None else "")
+        rows.append(f"| `{spec.name}` | `{spec.default!r}` | {spec.unit} | {bound} | {spec.description} |")
+    return "\n".join(rows)
