@@ -7,7 +7,9 @@ from setuptools import find_packages, setup
 PACKAGE_NAME = "mavts_plant"
 
 # Executables: name -> module:function. Nodes are added here as they land.
-CONSOLE_SCRIPTS: list[str] = []
+CONSOLE_SCRIPTS = [
+    "plant = mavts_plant.plant_node:main",
+]
 
 setup(
     name=PACKAGE_NAME,
