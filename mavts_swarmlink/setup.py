@@ -7,7 +7,11 @@ from setuptools import find_packages, setup
 PACKAGE_NAME = "mavts_swarmlink"
 
 # Executables: name -> module:function. Nodes are added here as they land.
-CONSOLE_SCRIPTS: list[str] = []
+CONSOLE_SCRIPTS = [
+    "swarmlink = mavts_swarmlink.swarmlink_node:main",
+    "vehicle_bridge = mavts_swarmlink.vehicle_bridge_node:main",
+    "swarmlink_hil = mavts_swarmlink.swarmlink_hil:main",
+]
 
 setup(
     name=PACKAGE_NAME,

@@ -10,8 +10,9 @@ builtin_interfaces/Time last_seen  # receive time of the last valid frame
 float64 uptime_s                 # uptime reported in the node's heartbeat [s]
 uint8 health                     # HEALTH_* from the node's heartbeat
 uint8 node_mode                  # mode reported in the heartbeat
-uint32 frames_ok                 # valid frames received
-uint32 frames_bad_crc            # dropped: CRC mismatch
+uint32 frames_ok                 # valid frames received (decoded and applied)
+uint32 frames_corrupt            # dropped: CRC mismatch or malformed payload
+uint32 frames_out_of_range       # dropped: a decoded signal outside its range (e.g. thrust > T_m, non-unit quaternion)
 uint32 frames_duplicate          # dropped: repeated counter
 uint32 frames_out_of_order       # dropped: counter went backwards
 uint32 frames_stale              # dropped: older than the freshness bound

@@ -4,6 +4,7 @@ uint16 STATUS_FAILSAFE=2         # vehicle-side failsafe active (no valid fresh 
 uint16 STATUS_THRUST_SATURATED=4 # commanded thrust clipped to T_m or rotor limits
 uint16 STATUS_JOINT_LIMIT=8      # joint cone e3' R0' R_i e3 >= L_c violated
 uint16 STATUS_SETPOINT_STALE=16  # last setpoint older than the freshness bound
+uint16 STATUS_ESTOPPED=32        # emergency stop latched (motors off until disarmed)
 
 uint8 vehicle_id                 # 1..n
 geometry_msgs/Quaternion attitude  # R_i, body {O_i} w.r.t. {E}

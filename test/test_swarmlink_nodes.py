@@ -1,0 +1,94 @@
+"""swarmlink + vehicle_bridge composed (swarmlink_hil) as a process, over the virtual bus."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.ros
+rclpy = pytest.importorskip("rclpy", reason="rclpy comes with the ROS environment (scripts/mavts test)")
+
+from mavts_msgs.msg import (FlightMode, LinkHealthArray, LoadReference, VehicleSetpoint,  # noqa: E402
+                            VehicleSetpointArray, VehicleTelemetry, VehicleTelemetryArray)
+from mavts_controller.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS  # noqa: E402
+from ros_harness import client_node, installed_executable, node_process, spin_until  # noqa: E402
+
+TIMEOUT_S = 20.0
+VEHICLES = (1, 2, 3)
+
+
+def tick(thrust_n: float, tick_number: int) -> VehicleSetpointArray:
+    message = VehicleSetpointArray(tick=tick_number)
+    for vehicle_id in VEHICLES:
+        setpoint = VehicleSetpoint(vehicle_id=vehicle_id, thrust_n=thrust_n + vehicle_id)
+        setpoint.attitude.w = 1.0
+        setpoint.body_rate.z = 0.1 * vehicle_id
+        message.setpoints.append(setpoint)
+    return message
+
+
+def plant_states() -> VehicleTelemetryArray:
+    message = VehicleTelemetryArray()
+    for vehicle_id in VEHICLES:
+        vehicle = VehicleTelemetry(vehicle_id=vehicle_id, thrust_n=9.0, adaptive_estimate=0.25)
+        vehicle.attitude.w = 1.0
+        message.vehicles.append(vehicle)
+    return message
+
+
+def test_setpoints_cross_the_bus_and_silence_triggers_failsafe(ros_env: dict[str, str], tmp_path: Path) -> None:
+    can_log = tmp_path / "can.log"
+    command = [installed_executable(ros_env, "mavts_swarmlink", "swarmlink_hil"), "--ros-args", "-r", "__ns:=/s",
+               "-p", f"can_log_path:={can_log}", "-p", "can_channel:=test_swarmlink_nodes"]
+    log = tmp_path / "swarmlink_hil.log"
+    with node_process(command, ros_env, log) as process, \
+            client_node("swarmlink_test_client", int(ros_env["ROS_DOMAIN_ID"])) as (node, executor):
+        vehicle_commands: list[VehicleSetpointArray] = []
+        telemetry: list[VehicleTelemetryArray] = []
+        health: list[LinkHealthArray] = []
+        node.create_subscription(VehicleSetpointArray, "/s/plant/vehicle_commands", vehicle_commands.append, CONTROL_QOS)
+        node.create_subscription(VehicleTelemetryArray, "/s/vehicles/telemetry", telemetry.append, CONTROL_QOS)
+        node.create_subscription(LinkHealthArray, "/s/swarmlink/link_health", health.append, DIAGNOSTIC_QOS)
+        setpoints = node.create_publisher(VehicleSetpointArray, "/s/controller/setpoints", CONTROL_QOS)
+        states = node.create_publisher(VehicleTelemetryArray, "/s/plant/vehicle_states", CONTROL_QOS)
+        reference = node.create_publisher(LoadReference, "/s/reference", COMMAND_QOS)
+        reference.publish(LoadReference(mode=FlightMode(mode=FlightMode.FLIGHT)))  # arms the vehicles
+        count = {"tick": 0}
+
+        def send(thrust_n: float) -> None:
+            assert process.poll() is None, log.read_text()[-3000:]
+            setpoints.publish(tick(thrust_n, count["tick"]))
+            states.publish(plant_states())
+            count["tick"] += 1
+
+        def tracking() -> bool:
+            send(10.0)
+            last = vehicle_commands[-1].setpoints if vehicle_commands else []
+            return len(last) == 3 and [s.thrust_n for s in last] == pytest.approx([11.0, 12.0, 13.0], abs=1e-2)
+        assert spin_until(executor, tracking, TIMEOUT_S), log.read_text()[-3000:]
+        assert vehicle_commands[-1].setpoints[2].body_rate.z == pytest.approx(0.3, abs=1e-3)
+        assert spin_until(executor, lambda: bool(telemetry) and len(telemetry[-1].vehicles) == 3, TIMEOUT_S)
+        assert telemetry[-1].vehicles[0].thrust_n == pytest.approx(9.0, abs=0.05)
+        assert telemetry[-1].vehicles[0].adaptive_estimate == pytest.approx(0.25, abs=0.01)
+        assert spin_until(executor, lambda: bool(health) and all(n.online for n in health[-1].nodes), TIMEOUT_S)
+
+        # Thrust beyond T_m (33 N): refused by the load side, nothing goes on the bus.
+        before = len(vehicle_commands)
+        for _ in range(3):
+            setpoints.publish(tick(40.0, count["tick"]))
+            count["tick"] += 1
+            executor.spin_once(timeout_sec=0.01)
+        spin_until(executor, lambda: len(vehicle_commands) > before + 2, TIMEOUT_S)
+        assert all(s.thrust_n < 33.0 for m in vehicle_commands[before:] for s in m.setpoints)
+
+        # Silence: every vehicle falls back to its failsafe (reduced thrust, level) within the timeout.
+        def failsafe() -> bool:
+            states.publish(plant_states())
+            return bool(telemetry) and all(v.status & VehicleTelemetry.STATUS_FAILSAFE for v in telemetry[-1].vehicles)
+        assert spin_until(executor, failsafe, TIMEOUT_S)
+        last = vehicle_commands[-1].setpoints
+        assert all(s.thrust_n < t for s, t in zip(last, (11.0, 12.0, 13.0)))
+        assert all(abs(s.attitude.w - 1.0) < 1e-3 for s in last)
+    assert process.returncode is not None
+    text = can_log.read_text()
+    assert text.count("test_swarmlink_nodes") > 100, "the candump log holds the traffic"
