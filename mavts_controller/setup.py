@@ -9,6 +9,7 @@ PACKAGE_NAME = "mavts_controller"
 # Executables: name -> module:function. Nodes are added here as they land.
 CONSOLE_SCRIPTS = [
     "decision = mavts_controller.decision_node:main",
+    "controller = mavts_controller.controller_node:main",
 ]
 
 setup(

@@ -14,13 +14,21 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, Pose, Quaternion, Vector3
 
-from mavts_msgs.msg import (FlightMode, LoadReference as LoadReferenceMsg, LoadState as LoadStateMsg,
-                            TubeRadii as TubeRadiiMsg, VehicleSetpoint, VehicleSetpointArray,
-                            VehicleTelemetry, VehicleTelemetryArray)
+from geometry_msgs.msg import Wrench
+from mavts_msgs.msg import (ConstraintMargin, ControllerStatus, FlightMode, LoadReference as LoadReferenceMsg,
+                            LoadState as LoadStateMsg, NominalTrajectory, TubeRadii as TubeRadiiMsg,
+                            VehicleSetpoint, VehicleSetpointArray, VehicleTelemetry, VehicleTelemetryArray)
 
 from .decision import FlightMode as CoreFlightMode, rotation_from_goal_quaternion
-from .so3 import quaternion_from_rotation
+from .so3 import project_to_so3, quaternion_from_rotation
+from .algorithm_output import ControlDiagnostics
+from .nmpc_model import unpack_state
 from .state import LoadReference, LoadState, VehicleCommand, VehicleState
+from .tube import TubeRadii
+
+# ControllerStatus.fallback of each fallback name of the NMPC (nmpc_types.FALLBACKS).
+FALLBACK_CODES = {"none": ControllerStatus.FALLBACK_NONE, "shifted_previous": ControllerStatus.FALLBACK_SHIFTED,
+                  "terminal_controller": ControllerStatus.FALLBACK_TERMINAL, "hold": ControllerStatus.FALLBACK_HOLD}
 
 WORLD_FRAME_ID = "world"
 
@@ -153,11 +161,54 @@ def telemetry_from_msg(message: VehicleTelemetryArray) -> dict[int, VehicleState
     return states
 
 
-def tube_to_msg(tube: object) -> TubeRadiiMsg:
-    """TubeRadii (core, mavts_controller.tube) to its message; same names, units in the message."""
-    return TubeRadiiMsg(attitude_error=float(getattr(tube, "attitude_error")),
-                        angular_velocity_rad_s=float(getattr(tube, "angular_velocity_rad_s")),
-                        position_m=float(getattr(tube, "position_m")),
-                        velocity_m_s=float(getattr(tube, "velocity_m_s")),
-                        force_n=float(getattr(tube, "force_N")),
-                        torque_nm=float(getattr(tube, "torque_Nm")))
+def tube_to_msg(tube: TubeRadii) -> TubeRadiiMsg:
+    return TubeRadiiMsg(attitude_error=float(tube.attitude_error),
+                        angular_velocity_rad_s=float(tube.angular_velocity_rad_s),
+                        position_m=float(tube.position_m), velocity_m_s=float(tube.velocity_m_s),
+                        force_n=float(tube.force_N), torque_nm=float(tube.torque_Nm))
+
+
+def nominal_to_msg(t_k_stamp: Time, sample_s: float, states: np.ndarray, inputs: np.ndarray,
+                   tube: TubeRadii) -> NominalTrajectory:
+    """The plan's knots (layout of ``nmpc_model``) and input wrenches, with the tube."""
+    message = NominalTrajectory(sample_time_s=float(sample_s), tube=tube_to_msg(tube))
+    message.header.stamp = t_k_stamp
+    message.header.frame_id = WORLD_FRAME_ID
+    for x in states:
+        p, R, v, w = unpack_state(np.asarray(x))
+        message.poses.append(pose(p, project_to_so3(R)))
+        message.linear_velocities.append(vector3(v))
+        message.angular_velocities.append(vector3(w))
+    for u in inputs:
+        message.wrenches.append(Wrench(force=vector3(u[:3]), torque=vector3(u[3:6])))
+    return message
+
+
+def _margin(name: str, value: float, unit: str) -> ConstraintMargin:
+    return ConstraintMargin(name=name, margin=float(value), unit=unit, violated=bool(value < 0.0))
+
+
+def status_to_msg(stamp: Time, mode: CoreFlightMode, diagnostics: ControlDiagnostics | None, fallback: str,
+                  fallback_reason: str, solves: int, failures: int, feedback_time_s: float) -> ControllerStatus:
+    message = ControllerStatus(mode=FlightMode(mode=int(mode)), fallback=FALLBACK_CODES.get(fallback, 0),
+                               fallback_reason=fallback_reason, mpc_solves=int(solves), mpc_failures=int(failures),
+                               feedback_time_s=float(feedback_time_s))
+    message.header.stamp = stamp
+    if diagnostics is None:
+        return message
+    d = diagnostics
+    message.solver_status = str(d.mpc_status)
+    message.solve_success = bool(d.mpc_success)
+    message.solve_time_s = float(d.mpc_solve_time_s)
+    message.iterations = int(d.mpc_iterations)
+    message.allocation_feasible = bool(d.allocation_feasible)
+    message.margins = [
+        _margin("obstacle_clearance", d.obstacle_clearance_m, "m"),
+        _margin("nominal_obstacle_clearance", d.nominal_obstacle_clearance_m, "m"),
+        _margin("load_tilt", d.tilt_margin, "1"),
+        _margin("angular_rate", d.rate_margin_rad_s, "rad/s"),
+        _margin("input_force_horizontal", d.wrench_margin_h_N, "N"),
+        _margin("input_force_vertical", d.wrench_margin_z_N, "N"),
+        _margin("input_torque", d.wrench_margin_tau_Nm, "N m"),
+    ]
+    return message

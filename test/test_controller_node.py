@@ -1,0 +1,90 @@
+"""The controller node as a process: setpoints at its rate, plans from the MPC worker, bad references refused."""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.ros
+rclpy = pytest.importorskip("rclpy", reason="rclpy comes with the ROS environment (scripts/mavts test)")
+
+from mavts_msgs.msg import (ControllerStatus, FlightMode, LoadReference, LoadState, NominalTrajectory,  # noqa: E402
+                            VehicleSetpointArray)
+from mavts_controller.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS  # noqa: E402
+from ros_harness import client_node, installed_executable, node_process, spin_until  # noqa: E402
+
+START_TIMEOUT_S = 300.0  # a first start compiles the NMPC (cached afterwards)
+TIMEOUT_S = 20.0
+
+
+def resting_state() -> LoadState:
+    message = LoadState()
+    message.header.frame_id = "world"
+    message.pose.orientation.w = 1.0
+    return message
+
+
+def reference(mode: int, z_m: float, tilt_rad: float = 0.0) -> LoadReference:
+    message = LoadReference(mode=FlightMode(mode=mode))
+    message.header.frame_id = "world"
+    message.target_pose.position.z = z_m
+    message.target_pose.orientation.w = float(np.cos(tilt_rad / 2))
+    message.target_pose.orientation.x = float(np.sin(tilt_rad / 2))
+    return message
+
+
+def test_controller_contract(ros_env: dict[str, str], tmp_path: Path) -> None:
+    command = [installed_executable(ros_env, "mavts_controller", "controller"), "--ros-args", "-r", "__ns:=/c",
+               "-p", "tilt_cos_min:=0.95", "-p", "tilt_cos_max:=1.0"]
+    log = tmp_path / "controller.log"
+    with node_process(command, ros_env, log) as process, \
+            client_node("controller_test_client", int(ros_env["ROS_DOMAIN_ID"])) as (node, executor):
+        setpoints: list[tuple[float, VehicleSetpointArray]] = []
+        status: list[ControllerStatus] = []
+        nominal: list[NominalTrajectory] = []
+        node.create_subscription(VehicleSetpointArray, "/c/controller/setpoints",
+                                 lambda m: setpoints.append((time.monotonic(), m)), CONTROL_QOS)
+        node.create_subscription(ControllerStatus, "/c/controller/status", status.append, DIAGNOSTIC_QOS)
+        node.create_subscription(NominalTrajectory, "/c/controller/nominal", nominal.append, DIAGNOSTIC_QOS)
+        state_pub = node.create_publisher(LoadState, "/c/load/state", CONTROL_QOS)
+        reference_pub = node.create_publisher(LoadReference, "/c/reference", COMMAND_QOS)
+        node.create_timer(0.01, lambda: state_pub.publish(resting_state()))
+
+        def alive() -> bool:
+            assert process.poll() is None, log.read_text()[-3000:]
+            return bool(status)
+        assert spin_until(executor, alive, START_TIMEOUT_S), log.read_text()[-3000:]
+        assert spin_until(executor, lambda: len(setpoints) > 20, TIMEOUT_S)
+        assert all(s.thrust_n == 0.0 for _, m in setpoints for s in m.setpoints), "IDLE: motors off"
+
+        reference_pub.publish(reference(FlightMode.TAKEOFF, -2.0))
+        assert spin_until(executor, lambda: len(nominal) >= 3, TIMEOUT_S), log.read_text()[-3000:]
+        climbing = len(setpoints)
+        assert spin_until(executor, lambda: len(setpoints) > climbing + 200, TIMEOUT_S)
+        recent = setpoints[-200:]
+        times = np.array([t for t, _ in recent])
+        rate_hz = (len(times) - 1) / (times[-1] - times[0])
+        assert 60.0 < rate_hz < 140.0, f"setpoints at {rate_hz:.1f} Hz, expected about 100"
+        sums = [round(sum(s.thrust_n for s in m.setpoints), 2) for _, m in recent]
+        assert all(total > 10.0 for total in sums), f"take-off commands thrust: {sums[:10]} ... {sums[-10:]}"
+        assert [s.vehicle_id for s in recent[-1][1].setpoints] == [1, 2, 3]
+        assert recent[-1][1].load_state_stamp is not None
+        assert status[-1].mpc_solves >= 3 and status[-1].mode.mode == FlightMode.TAKEOFF
+        assert len(nominal[-1].poses) == 8 and nominal[-1].tube.position_m > 0.0
+
+        # A goal outside the tilt band: refused by the NMPC, the take-off goal stays in force.
+        reference_pub.publish(reference(FlightMode.FLIGHT, -2.0, tilt_rad=0.6))
+        time.sleep(0.5)
+        before = len(setpoints)
+        assert spin_until(executor, lambda: len(setpoints) > before + 50, TIMEOUT_S)
+        assert process.poll() is None
+        assert "reference refused" in log.read_text()
+        target = nominal[-1].poses[-1].orientation
+        assert abs(target.x) < 0.05, "the nominal still heads for the level take-off goal"
+
+        reference_pub.publish(reference(FlightMode.IDLE, 0.0))
+        def idle() -> bool:
+            return bool(setpoints) and all(s.thrust_n == 0.0 for s in setpoints[-1][1].setpoints)
+        assert spin_until(executor, idle, TIMEOUT_S)
