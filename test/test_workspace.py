@@ -131,3 +131,11 @@ def test_activate_gives_localhost_discovery_and_the_overlay(ros_env: dict[str, s
                             env=ros_env, capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "0"
+
+
+def test_silent_step_still_reports_progress(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    cli = load_cli()
+    cli.LOG_DIR = tmp_path
+    cli.PROGRESS_EVERY_S = 0.3
+    cli.run_step("quiet step", [sys.executable, "-c", "import time; print('start', flush=True); time.sleep(1.2)"])
+    assert capsys.readouterr().err.count("quiet step running for") >= 2
