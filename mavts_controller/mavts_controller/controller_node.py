@@ -24,8 +24,6 @@ import sys
 import time
 
 import numpy as np
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from mavts_msgs.msg import (ControllerStatus, LoadReference as LoadReferenceMsg, LoadState as LoadStateMsg,
@@ -37,7 +35,8 @@ from .conversions import (load_state_from_msg, nominal_to_msg, reference_from_ms
 from .decision import FlightMode
 from .decision_node import PARAMETERS as DECISION_PARAMETERS
 from .mpc_worker import MpcRequest, MpcWorker
-from .node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS, ParameterError, ParamSpec, declare_parameters
+from .node_params import (COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS, ParameterError, ParamSpec, declare_parameters,
+                          run_nodes)
 from .so3 import exp_so3
 from .state import LoadReference, LoadState, VehicleCommand
 
@@ -242,21 +241,7 @@ class ControllerNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    try:
-        node = ControllerNode()
-    except ParameterError as error:
-        rclpy.logging.get_logger("controller").fatal(f"bad parameter: {error}")
-        rclpy.try_shutdown()
-        return 2
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_nodes([ControllerNode], "controller", args)
 
 
 if __name__ == "__main__":

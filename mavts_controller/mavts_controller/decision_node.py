@@ -17,9 +17,7 @@ from __future__ import annotations
 import sys
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PoseStamped
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import Joy
 from std_msgs.msg import String
@@ -30,7 +28,7 @@ from mavts_msgs.srv import SetMode
 from .conversions import WORLD_FRAME_ID, array3, load_state_from_msg, reference_to_msg, rotation
 from .decision import DecisionLimits, DecisionLogic, Obstacle, Outcome
 from .node_params import (COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS, OPERATOR_QOS, ParameterError, ParamSpec,
-                          declare_parameters)
+                          declare_parameters, run_nodes)
 
 # A joystick gap longer than this is a dropped connection, not a long press.
 MAX_JOYSTICK_STEP_S = 0.2
@@ -169,21 +167,7 @@ class DecisionNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    try:
-        node = DecisionNode()
-    except ParameterError as error:
-        rclpy.logging.get_logger("decision").fatal(f"bad parameter: {error}")
-        rclpy.try_shutdown()
-        return 2
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_nodes([DecisionNode], "decision", args)
 
 
 if __name__ == "__main__":

@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
+import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -100,3 +102,34 @@ def parameter_table_markdown(specs: Sequence[ParamSpec]) -> str:
             f"[{spec.low}, {spec.high}]" if spec.low is not None or spec.high is not None else "")
         rows.append(f"| `{spec.name}` | `{spec.default!r}` | {spec.unit} | {bound} | {spec.description} |")
     return "\n".join(rows)
+
+
+def run_nodes(node_factories: Sequence[Callable[[], Node]], name: str, args: list[str] | None = None) -> int:
+    """The ``main`` of every MAVTS executable: build the nodes, spin them in one executor.
+
+    Returns 0 after a clean shutdown (Ctrl-C or an external shutdown) and 2
+    when a node refuses its parameters (the message names the parameter).
+    """
+    rclpy.init(args=args)
+    nodes: list[Node] = []
+    try:
+        for factory in node_factories:
+            nodes.append(factory())
+    except ParameterError as error:
+        rclpy.logging.get_logger(name).fatal(f"bad parameter: {error}")
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown()
+        return 2
+    executor = SingleThreadedExecutor()
+    for node in nodes:
+        executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

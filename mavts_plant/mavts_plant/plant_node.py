@@ -15,15 +15,14 @@ import sys
 import time
 
 import numpy as np
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from visualization_msgs.msg import Marker, MarkerArray
 
 from mavts_controller.airframe import build_system_model, load_airframe
 from mavts_controller.conversions import (WORLD_FRAME_ID, load_state_to_msg, point, setpoints_from_msg,
                                           telemetry_to_msg)
-from mavts_controller.node_params import COMMAND_QOS, CONTROL_QOS, ParameterError, ParamSpec, declare_parameters
+from mavts_controller.node_params import (COMMAND_QOS, CONTROL_QOS, ParameterError, ParamSpec, declare_parameters,
+                                          run_nodes)
 from mavts_msgs.msg import VehicleSetpointArray, VehicleTelemetryArray, LoadState as LoadStateMsg
 from mavts_plant.plant_runtime import PlantTiming, RealTimePlant, build_plant, vehicle_status_flags
 from mavts_plant.scenario import load_scenario
@@ -116,21 +115,7 @@ class PlantNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    try:
-        node = PlantNode()
-    except ParameterError as error:
-        rclpy.logging.get_logger("plant").fatal(f"bad parameter: {error}")
-        rclpy.try_shutdown()
-        return 2
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_nodes([PlantNode], "plant", args)
 
 
 if __name__ == "__main__":

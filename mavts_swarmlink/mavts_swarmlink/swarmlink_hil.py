@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import sys
 
-from .swarmlink_node import SwarmlinkNode, run_nodes
+from .swarmlink_node import SwarmlinkNode
 from .vehicle_bridge_node import VehicleBridgeNode
+from mavts_controller.node_params import run_nodes
 
 
 def main(args: list[str] | None = None) -> int:

@@ -19,14 +19,12 @@ from __future__ import annotations
 import sys
 import time
 
-import rclpy
 from builtin_interfaces.msg import Time
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from mavts_controller.node_params import (COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS, ParameterError, ParamSpec,
-                                          declare_parameters)
+                                          declare_parameters, run_nodes)
 from mavts_msgs.msg import CanFrame, LinkHealthArray, LoadReference, VehicleSetpointArray, VehicleTelemetryArray
 
 from .bus import BusConfig, open_bus
@@ -150,32 +148,6 @@ class SwarmlinkNode(Node):
             self._bus.shutdown()  # flushes and closes the CAN log
         finally:
             super().destroy_node()
-
-
-def run_nodes(node_factories, name: str, args: list[str] | None = None) -> int:
-    """Shared main of the Swarmlink executables: build the nodes, spin them in one executor."""
-    rclpy.init(args=args)
-    nodes = []
-    try:
-        nodes = [factory() for factory in node_factories]
-    except ParameterError as error:
-        rclpy.logging.get_logger(name).fatal(f"bad parameter: {error}")
-        for node in nodes:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        return 2
-    executor = rclpy.executors.SingleThreadedExecutor()
-    for node in nodes:
-        executor.add_node(node)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        for node in nodes:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
 
 
 def main(args: list[str] | None = None) -> int:

@@ -17,13 +17,13 @@ import time
 
 from rclpy.node import Node
 
-from mavts_controller.node_params import CONTROL_QOS, ParameterError, ParamSpec, declare_parameters
+from mavts_controller.node_params import CONTROL_QOS, ParameterError, ParamSpec, declare_parameters, run_nodes
 from mavts_msgs.msg import VehicleSetpointArray, VehicleTelemetryArray
 
 from .bus import open_bus
 from .conversions import reports_from_msg, setpoint_to_msg
 from .protocol import NodeMode
-from .swarmlink_node import BUS_PARAMETERS, bus_config, run_nodes
+from .swarmlink_node import BUS_PARAMETERS, bus_config
 from .vehicle_endpoint import VehicleConfig, VehicleEndpoint, VehicleReport
 
 PARAMETERS = BUS_PARAMETERS + (
