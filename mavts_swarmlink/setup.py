@@ -10,7 +10,7 @@ PACKAGE_NAME = "mavts_swarmlink"
 CONSOLE_SCRIPTS = [
     "swarmlink = mavts_swarmlink.swarmlink_node:main",
     "vehicle_bridge = mavts_swarmlink.vehicle_bridge_node:main",
-    "swarmlink_hil = mavts_swarmlink.swarmlink_hil:main",
+    "swarmlink_hil = mavts_swarmlink.swarmlink_hil_node:main",
 ]
 
 setup(
