@@ -132,7 +132,7 @@ class SwarmlinkNode(Node):
         if now >= self._next_command_s:
             self._link.send_command(self._arm, self._flight_mode, now)
             self._next_command_s = now + self._command_period_s
-        delivered = self._link.poll(now)
+        delivered = self._link.poll(now, rx_timestamps=True)  # ages from bus timestamps, not from this call
         self._link.send_due(now)
         if any(isinstance(item, Telemetry) for item in delivered):
             latest = [v.telemetry for v in self._link.vehicles.values() if v.telemetry is not None]

@@ -22,6 +22,7 @@ from mavts_msgs.msg import VehicleSetpointArray, VehicleTelemetryArray
 
 from .bus import open_bus
 from .conversions import reports_from_msg, setpoint_to_msg
+from .endpoint_base import receive_time_s
 from .protocol import NodeMode
 from .swarmlink_node import BUS_PARAMETERS, bus_config
 from .vehicle_endpoint import VehicleConfig, VehicleEndpoint, VehicleReport
@@ -59,8 +60,10 @@ class VehicleBridgeNode(Node):
     def _on_timer(self) -> None:
         now = time.monotonic()
         while (frame := self._bus.recv(timeout=0.0)) is not None:
+            # A frame's age is judged by its bus timestamp, so a late timer call does not make it stale.
+            received_s = receive_time_s(frame, now)
             for endpoint in self._endpoints:
-                endpoint.handle(frame, now)
+                endpoint.handle(frame, received_s)
         commands = VehicleSetpointArray()
         commands.header.stamp = self.get_clock().now().to_msg()
         commands.header.frame_id = "world"
