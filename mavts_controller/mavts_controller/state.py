@@ -1,0 +1,177 @@
+"""State and command types shared by the controller, the plant and the nodes.
+
+Frames (paper section 2): world {E} with z DOWN and gravity +e3; load frame
+{F_l} at the load COM; system COM frame {F_c} parallel to {F_l}; vehicle body
+frames {O_i}. Every array is stored as a read-only float64 copy, so a state
+can be shared between components without one of them mutating it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+
+# Orthonormality tolerance max|R^T R - I| for rotations handed between
+# components; loose enough for an integrator's drift between re-projections.
+ROTATION_TOLERANCE = 1e-3
+
+LOAD_REFERENCE_MODES = ("idle", "take_off", "flight", "hold", "landing")
+
+
+def _frozen_array(value: ArrayLike, shape: tuple[int, ...], name: str) -> FloatArray:
+    arr = np.array(value, dtype=float)
+    if arr.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
+    arr.setflags(write=False)
+    return arr
+
+
+def _frozen_rotation(value: ArrayLike, name: str) -> FloatArray:
+    R = _frozen_array(value, (3, 3), name)
+    err = float(np.max(np.abs(R.T @ R - np.eye(3))))
+    if err > ROTATION_TOLERANCE or np.linalg.det(R) <= 0.0:
+        raise ValueError(
+            f"{name} must be a rotation matrix: max|R^T R - I| = {err:.3g} "
+            f"(bound {ROTATION_TOLERANCE}), det = {np.linalg.det(R):.6g} (bound > 0)"
+        )
+    return R
+
+
+@dataclass(frozen=True)
+class LoadState:
+    """Measured or nominal state of the load, paper (6), (10).
+
+    Attributes
+    ----------
+    position_m : (3,) system COM position p0 [m; {E}, z down].
+    rotation : (3, 3) load attitude R0, maps {F_l} coordinates to {E}.
+    velocity_m_s : (3,) system COM velocity v0 [m/s; {E}].
+    angular_velocity_rad_s : (3,) load angular velocity omega0 [rad/s; {F_l}].
+    """
+
+    position_m: FloatArray
+    rotation: FloatArray
+    velocity_m_s: FloatArray
+    angular_velocity_rad_s: FloatArray
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "position_m", _frozen_array(self.position_m, (3,), "position_m"))
+        object.__setattr__(self, "rotation", _frozen_rotation(self.rotation, "rotation"))
+        object.__setattr__(self, "velocity_m_s", _frozen_array(self.velocity_m_s, (3,), "velocity_m_s"))
+        object.__setattr__(
+            self,
+            "angular_velocity_rad_s",
+            _frozen_array(self.angular_velocity_rad_s, (3,), "angular_velocity_rad_s"),
+        )
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """State of one vehicle's rotational motion, paper (11).
+
+    Attributes
+    ----------
+    rotation : (3, 3) vehicle attitude R_i, maps {O_i} to {E}.
+    angular_velocity_rad_s : (3,) omega_i [rad/s; body {O_i}].
+    thrust_N : actual thrust magnitude T_i >= 0 [N], along -R_i e3.
+    """
+
+    rotation: FloatArray
+    angular_velocity_rad_s: FloatArray
+    thrust_N: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "rotation", _frozen_rotation(self.rotation, "rotation"))
+        object.__setattr__(
+            self,
+            "angular_velocity_rad_s",
+            _frozen_array(self.angular_velocity_rad_s, (3,), "angular_velocity_rad_s"),
+        )
+        thrust = float(self.thrust_N)
+        if not np.isfinite(thrust) or thrust < 0.0:
+            raise ValueError(f"thrust_N must be finite and >= 0, got {thrust}")
+        object.__setattr__(self, "thrust_N", thrust)
+
+
+@dataclass(frozen=True)
+class LoadReference:
+    """Desired load configuration (paper (19)): constant goal, zero velocity.
+
+    Attributes
+    ----------
+    position_m : (3,) desired system COM position p_{0,d} [m; {E}].
+    rotation : (3, 3) desired load attitude R_{0,d} ({F_l} -> {E}).
+    mode : one of ``LOAD_REFERENCE_MODES``.
+    """
+
+    position_m: FloatArray
+    rotation: FloatArray
+    mode: str = "flight"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "position_m", _frozen_array(self.position_m, (3,), "position_m"))
+        object.__setattr__(self, "rotation", _frozen_rotation(self.rotation, "rotation"))
+        if self.mode not in LOAD_REFERENCE_MODES:
+            raise ValueError(f"mode must be one of {LOAD_REFERENCE_MODES}, got {self.mode!r}")
+
+
+def _zero3() -> FloatArray:
+    z = np.zeros(3)
+    z.setflags(write=False)
+    return z
+
+
+@dataclass(frozen=True)
+class VehicleCommand:
+    """Set-point for one vehicle's inner loop, paper (45), (46), (23).
+
+    Attributes
+    ----------
+    rotation_cmd : (3, 3) commanded attitude R_bar_i ({O_i,d} -> {E}).
+    body_rate_cmd_rad_s : (3,) desired body rate (R_bar_i^T dR_bar_i/dt)^vee
+        [rad/s; commanded body frame].
+    thrust_N : commanded thrust magnitude T_i >= 0 [N].
+    angular_accel_cmd_rad_s2 : (3,) derivative of ``body_rate_cmd_rad_s``
+        [rad/s^2; commanded body frame], feed-forward, zero if unknown.
+    """
+
+    rotation_cmd: FloatArray
+    body_rate_cmd_rad_s: FloatArray
+    thrust_N: float
+    angular_accel_cmd_rad_s2: FloatArray = field(default_factory=_zero3)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "rotation_cmd", _frozen_rotation(self.rotation_cmd, "rotation_cmd"))
+        object.__setattr__(
+            self, "body_rate_cmd_rad_s", _frozen_array(self.body_rate_cmd_rad_s, (3,), "body_rate_cmd_rad_s")
+        )
+        object.__setattr__(
+            self,
+            "angular_accel_cmd_rad_s2",
+            _frozen_array(self.angular_accel_cmd_rad_s2, (3,), "angular_accel_cmd_rad_s2"),
+        )
+        thrust = float(self.thrust_N)
+        if not np.isfinite(thrust) or thrust < 0.0:
+            raise ValueError(f"thrust_N must be finite and >= 0, got {thrust}")
+        object.__setattr__(self, "thrust_N", thrust)
+
+    @classmethod
+    def trusted(
+        cls, rotation_cmd: FloatArray, body_rate_cmd_rad_s: FloatArray, thrust_N: float,
+        angular_accel_cmd_rad_s2: FloatArray | None = None,
+    ) -> "VehicleCommand":
+        """Build without validation, for the allocation hot path whose outputs
+        are orthonormal by construction (saves ~20 us per vehicle per tick)."""
+        obj = object.__new__(cls)
+        object.__setattr__(obj, "rotation_cmd", rotation_cmd)
+        object.__setattr__(obj, "body_rate_cmd_rad_s", body_rate_cmd_rad_s)
+        object.__setattr__(obj, "thrust_N", float(thrust_N))
+        object.__setattr__(
+            obj, "angular_accel_cmd_rad_s2", _zero3() if angular_accel_cmd_rad_s2 is None else angular_accel_cmd_rad_s2
+        )
+        return obj

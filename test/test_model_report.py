@@ -1,0 +1,70 @@
+"""``mavts model`` report: keys, values against independent computations, CLI behaviour, ROS-free core."""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mavts_controller import model_report
+
+ROOT = Path(__file__).resolve().parents[1]
+MY_MODULES = ("so3", "state", "airframe", "array_ops", "wrench_set", "lipschitz", "tube", "feedback", "terminal",
+              "allocation", "attitude_control", "baseline", "model_report")
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    path = tmp_path_factory.mktemp("rep") / "model.json"
+    assert model_report.main(["--config", "paper_6quad", "--json", str(path)]) == 0
+    return json.loads(path.read_text())
+
+
+def test_json_has_the_issue_keys_and_sane_values(report):
+    for key in model_report.JSON_KEYS:
+        assert key in report
+    assert report["m_t_kg"] == pytest.approx(5.0 + 6 * 1.121)
+    assert np.array(report["B"]).shape == (6, 18)
+    assert np.array(report["l_m"]).shape == (6, 3)
+    assert report["T_m_N"] == pytest.approx(3 * 1.121 * 9.81)
+    assert report["L_c"] == 0.7
+    for name, value in report["tube"].items():
+        assert value > 0.0, name
+    assert {"attitude_error", "position_m", "velocity_m_s", "force_N", "torque_Nm", "angular_velocity_rad_s"} <= set(report["tube"])
+    assert report["paper"]["tube.position_m"] == 0.3033
+    assert report["tightened"]["obstacle_inflation_m"] == pytest.approx(report["tube"]["position_m"])
+
+
+def test_prints_ours_next_to_paper(capsys):
+    assert model_report.main(["--config", "paper_6quad"]) == 0
+    out = capsys.readouterr().out
+    line = next(l for l in out.splitlines() if l.startswith("F_m_h_N"))
+    assert line.split()[-1] == "35"  # the paper's column
+    assert "tube.position_m" in out and "0.3033" in out
+
+
+def test_cli_errors(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        model_report.main([])
+    assert exc.value.code == 2
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\n")
+    assert model_report.main(["--config", str(bad)]) == 1
+    assert "error:" in capsys.readouterr().err
+
+
+def test_python_dash_m_works_and_core_is_ros_free():
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(str(ROOT / p) for p in ("mavts_controller", "mavts_plant", "mavts_swarmlink")))
+    code = (
+        "import sys\n"
+        + "".join(f"import mavts_controller.{m}\n" for m in MY_MODULES)
+        + "bad = [m for m in sys.modules if m.split('.')[0] in ('rclpy', 'std_msgs', 'geometry_msgs', 'mavts_msgs')]\n"
+        + "assert not bad, bad\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, env=env, cwd=ROOT, timeout=120)
+    proc = subprocess.run([sys.executable, "-m", "mavts_controller.model_report", "--config", "prototype_3quad"],
+                          env=env, cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "prototype_3quad" in proc.stdout
