@@ -9,6 +9,10 @@ PACKAGE_NAME = "mavts_plant"
 # Executables: name -> module:function. Nodes are added here as they land.
 CONSOLE_SCRIPTS = [
     "plant = mavts_plant.plant_node:main",
+    "recorder = mavts_plant.recorder_node:main",
+    "operator = mavts_plant.operator_node:main",
+    "hil = mavts_plant.hil_cli:main",
+    "sim = mavts_plant.sim_cli:main",
 ]
 
 setup(
@@ -19,6 +23,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE_NAME]),
         ("share/" + PACKAGE_NAME, ["package.xml"]),
+        ("share/" + PACKAGE_NAME + "/launch", ["launch/hil.launch.py"]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

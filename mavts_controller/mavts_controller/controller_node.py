@@ -2,10 +2,12 @@
 
 Subscribes ``load/state`` (mavts_msgs/LoadState), ``reference``
 (mavts_msgs/LoadReference) and ``vehicles/telemetry``
-(mavts_msgs/VehicleTelemetryArray). A feedback timer at ``feedback_rate_hz``
-runs the ancillary feedback (32)-(34), the allocation and (45)-(46), and
-publishes ``controller/setpoints`` (mavts_msgs/VehicleSetpointArray) every
-tick; at each MPC sample t_k (every 0.1 s by default) it hands the state to
+(mavts_msgs/VehicleTelemetryArray). Each load-state sample (at most
+``feedback_rate_hz`` of them) triggers the ancillary feedback (32)-(34), the
+allocation and (45)-(46), and ``controller/setpoints``
+(mavts_msgs/VehicleSetpointArray) goes out at once, so the latency from a
+sensor sample to its setpoints is compute and transport only (a timer would
+add up to a period of waiting); at each MPC sample t_k (every 0.1 s by default) it hands the state to
 the NMPC in its own process (:mod:`mavts_controller.mpc_worker`), so a slow
 solve never delays a tick, and adopts each plan when it comes back. It
 publishes ``controller/nominal`` (mavts_msgs/NominalTrajectory, per plan) and
@@ -47,7 +49,9 @@ PARAMETERS = (
     _SHARED["tilt_cos_min"], _SHARED["tilt_cos_max"], _SHARED["obstacles"],
     ParamSpec("angular_rate_max_rad_s", 1.0, "rad/s", "bound on ||omega0|| (paper 1 rad/s)", 0.01, 10.0),
     ParamSpec("joint_cos_min", 0.7, "1", "joint range L_c: e3'R0'R_i e3 >= L_c (14)", 0.01, 0.99),
-    ParamSpec("feedback_rate_hz", 100.0, "Hz", "rate of feedback + allocation and of the setpoints", 20.0, 1000.0),
+    ParamSpec("feedback_rate_hz", 100.0, "Hz",
+              "highest rate of feedback ticks: one per load/state sample, samples closer than half a period skipped",
+              20.0, 1000.0),
     ParamSpec("status_rate_hz", 10.0, "Hz", "rate of controller/status", 0.5, 100.0),
     ParamSpec("state_timeout_s", 0.1, "s", "a load state older than this is lost: no setpoints (vehicle failsafe)",
               0.01, 5.0),
@@ -116,18 +120,19 @@ class ControllerNode(Node):
         self._fallback, self._fallback_reason = "none", ""
         self._diagnostics = None
         self._feedback_time_s = 0.0
+        self._feedback_period_s = 1.0 / values["feedback_rate_hz"]
+        self._last_feedback_s = -np.inf
         self._setpoints_pub = self.create_publisher(VehicleSetpointArray, "controller/setpoints", CONTROL_QOS)
         self._nominal_pub = self.create_publisher(NominalTrajectory, "controller/nominal", DIAGNOSTIC_QOS)
         self._status_pub = self.create_publisher(ControllerStatus, "controller/status", DIAGNOSTIC_QOS)
         self.create_subscription(LoadStateMsg, "load/state", self._on_state, CONTROL_QOS)
         self.create_subscription(LoadReferenceMsg, "reference", self._on_reference, COMMAND_QOS)
         self.create_subscription(VehicleTelemetryArray, "vehicles/telemetry", self._on_telemetry, CONTROL_QOS)
-        self.create_timer(1.0 / values["feedback_rate_hz"], self._on_feedback)
         self.create_timer(1.0 / values["status_rate_hz"], self._publish_status)
         tube = self._controller.tube
         self.get_logger().info(
-            f"controller ready: n = {self._n}, MPC every {self._controller.sample_s} s, feedback at "
-            f"{values['feedback_rate_hz']} Hz, tube: position {tube.position_m:.3f} m, attitude {tube.attitude_error:.4f}")
+            f"controller ready: n = {self._n}, MPC every {self._controller.sample_s} s, feedback on each "
+            f"load/state sample (at most {values['feedback_rate_hz']} Hz), tube: position {tube.position_m:.3f} m, attitude {tube.attitude_error:.4f}")
 
     # ------------------------------------------------------------------ inputs
     def _now_s(self) -> float:
@@ -141,6 +146,9 @@ class ControllerNode(Node):
             return
         self._state_stamp = message.header.stamp
         self._state_time_s = self._now_s()
+        if self._state_time_s - self._last_feedback_s >= 0.5 * self._feedback_period_s:
+            self._last_feedback_s = self._state_time_s
+            self._on_feedback()
 
     def _on_telemetry(self, message: VehicleTelemetryArray) -> None:
         try:
@@ -226,6 +234,8 @@ class ControllerNode(Node):
                                                      self._state_stamp))
 
     def _publish_status(self) -> None:
+        if self._now_s() - self._state_time_s > self._state_timeout_s:
+            self._fallback, self._fallback_reason = "hold", "no fresh load/state: no setpoints (vehicle failsafe)"
         if not self._worker.alive:
             self._fallback, self._fallback_reason = "hold", "the NMPC worker process died"
         message = status_to_msg(self.get_clock().now().to_msg(), self._mode, self._diagnostics, self._fallback,

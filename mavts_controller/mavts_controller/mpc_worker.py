@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import multiprocessing
 import queue
+import signal
 import traceback
 from dataclasses import dataclass
 
@@ -47,6 +48,9 @@ class MpcResult:
 
 
 def _serve(spec: ControllerSpec, requests, results) -> None:
+    # Ctrl-C reaches the whole process group; the parent node stops the worker
+    # through its queue (or the worker ends with its parent: daemon process).
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         controller = build_tube_mpc(spec)
     except Exception as error:  # reported to the parent, which refuses to start

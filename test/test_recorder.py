@@ -1,0 +1,121 @@
+"""The recorder node: message definitions, raw header stamps, and a recording that survives Ctrl-C."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.ros
+
+rclpy = pytest.importorskip("rclpy", reason="rclpy comes with the ROS environment (scripts/mavts test)")
+
+from rclpy.serialization import serialize_message  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+
+from mavts_controller.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS  # noqa: E402
+from mavts_msgs.msg import FlightMode, LoadReference, LoadState  # noqa: E402
+from mavts_plant.recorder_node import (DEFINITION_SEPARATOR, header_stamp_ns, message_definition,  # noqa: E402
+                                       starts_with_header)
+from ros_harness import client_node, spin_until  # noqa: E402
+
+TIMEOUT_S = 20.0
+STATES = 50
+
+
+def prefixes(env: dict[str, str]) -> list[str]:
+    return [p for p in env["AMENT_PREFIX_PATH"].split(os.pathsep) if p]
+
+
+def test_definition_has_every_dependency_once(ros_env: dict[str, str]) -> None:
+    text = message_definition("mavts_msgs/msg/ControllerStatus", prefixes(ros_env))
+    deps = [line[len("MSG: "):] for line in text.splitlines() if line.startswith("MSG: ")]
+    assert sorted(deps) == sorted(["std_msgs/Header", "builtin_interfaces/Time", "mavts_msgs/FlightMode",
+                                   "mavts_msgs/ConstraintMargin"])
+    assert text.count(DEFINITION_SEPARATOR) == len(deps)
+    assert starts_with_header(text)  # constants before the header do not count as fields
+    assert not starts_with_header(message_definition("mavts_msgs/msg/FlightMode", prefixes(ros_env)))
+    with pytest.raises(FileNotFoundError, match="NoSuchMsg"):
+        message_definition("mavts_msgs/msg/NoSuchMsg", prefixes(ros_env))
+    # mcap-ros2's parser (what Foxglove-style readers use) accepts it.
+    from mcap_ros2._dynamic import generate_dynamic
+    assert "mavts_msgs/msg/ControllerStatus" in generate_dynamic("mavts_msgs/msg/ControllerStatus", text)
+
+
+def test_header_stamp_read_from_raw_cdr() -> None:
+    message = LoadState()
+    message.header.stamp.sec, message.header.stamp.nanosec = 1_700_000_123, 456_789
+    assert header_stamp_ns(serialize_message(message)) == 1_700_000_123 * 10**9 + 456_789
+    assert header_stamp_ns(b"\x00\x01") is None
+
+
+def test_recorder_writes_a_valid_mcap_after_sigint(ros_env: dict[str, str], tmp_path: Path) -> None:
+    out = tmp_path / "rec.mcap"
+    log_path = tmp_path / "recorder.log"
+    command = [sys.executable, "-m", "mavts_plant.recorder_node", "--ros-args", "-r", "__ns:=/t",
+               "-p", f"output_path:={out}", "-p", "rescan_period_s:=0.2"]
+    with open(log_path, "w") as log, client_node("recorder_test_client", int(ros_env["ROS_DOMAIN_ID"])) as (node, ex):
+        state_pub = node.create_publisher(LoadState, "/t/load/state", CONTROL_QOS)
+        ref_pub = node.create_publisher(LoadReference, "/t/reference", COMMAND_QOS)
+        event_pub = node.create_publisher(String, "/t/decision/events", DIAGNOSTIC_QOS)
+        other_pub = node.create_publisher(String, "/elsewhere/chatter", DIAGNOSTIC_QOS)
+        reference = LoadReference(mode=FlightMode(mode=FlightMode.HOLD), sequence=7)
+        ref_pub.publish(reference)  # latched: published before the recorder exists, it must still arrive
+        process = subprocess.Popen(command, env=ros_env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        try:
+            def subscribed() -> bool:
+                text = log_path.read_text()
+                return all(f"recording /t/{t} " in text for t in ("load/state", "reference", "decision/events"))
+            assert spin_until(ex, subscribed, TIMEOUT_S), log_path.read_text()
+            time.sleep(0.5)  # let the subscriptions match the publishers
+            stamps = []
+            for k in range(STATES):
+                message = LoadState()
+                message.header.stamp.sec, message.header.stamp.nanosec = 1_000 + k, 5_000 * k
+                message.pose.position.x = float(k)
+                message.pose.orientation.w = 1.0
+                stamps.append(message.header.stamp.sec * 10**9 + message.header.stamp.nanosec)
+                state_pub.publish(message)
+                event_pub.publish(String(data=f"event {k}"))
+                other_pub.publish(String(data="not recorded"))
+                ex.spin_once(timeout_sec=0.01)
+            spin_until(ex, lambda: False, 1.0)
+            os.killpg(process.pid, signal.SIGINT)
+            assert process.wait(timeout=TIMEOUT_S) == 0, log_path.read_text()
+        finally:
+            if process.poll() is None:
+                os.killpg(process.pid, signal.SIGKILL)
+
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    with open(out, "rb") as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None, "no summary: the file was not finished"
+        assert reader.get_header().profile == "ros2"
+        assert {s.encoding for s in summary.schemas.values()} == {"ros2msg"}
+        assert {c.message_encoding for c in summary.channels.values()} == {"cdr"}
+        topics = {c.topic for c in summary.channels.values()}
+        assert {"/t/load/state", "/t/reference", "/t/decision/events"} <= topics
+        assert "/elsewhere/chatter" not in topics
+        states, events, references = [], [], []
+        for _schema, channel, message, decoded in reader.iter_decoded_messages():
+            if channel.topic == "/t/load/state":
+                states.append((message, decoded))
+            elif channel.topic == "/t/decision/events":
+                events.append(decoded.data)
+            elif channel.topic == "/t/reference":
+                references.append(decoded)
+    # Best effort may lose a sample on a loaded machine, never invent or reorder one.
+    assert len(states) >= STATES - 2
+    xs = [d.pose.position.x for _, d in states]
+    assert xs == sorted(xs) and set(xs) <= set(float(k) for k in range(STATES))
+    for message, decoded in states:
+        assert message.publish_time == stamps[int(decoded.pose.position.x)]  # header stamp
+        assert message.log_time > 1.6e18  # receive time: wall clock now, not the fake 1970s stamp
+    assert events == [f"event {k}" for k in range(STATES)]  # reliable: all, in order
+    assert [r.sequence for r in references] == [7]
