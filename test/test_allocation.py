@@ -81,6 +81,15 @@ def test_projection_jacobian_matches_finite_differences(six):
             np.testing.assert_allclose(J[:, :, j], num, atol=1e-5)
 
 
+def test_level_thrust_gets_the_reference_heading(six):
+    """(46) sign decision: a level vehicle's x axis points along psi, not psi + pi."""
+    a, m, al = six
+    r = al.allocate(-m.weight_N * np.array([0.0, 0.0, 1.0]), np.zeros(3))
+    for yaw in (0.0, 0.7, -2.5):
+        for c in vehicle_commands(r, np.eye(3), yaw):
+            np.testing.assert_allclose(c.rotation_cmd[:, 0], [math.cos(yaw), math.sin(yaw), 0.0], atol=1e-9)
+
+
 def test_vehicle_commands_follow_45_46(six):
     a, m, al = six
     R0 = exp_so3(np.array([0.3, -0.2, 0.5]))

@@ -287,8 +287,11 @@ def vehicle_commands(
 
     Notes
     -----
-    ``T_i = |Y_i|``; ``b3 = -R0 Y_i / T_i``; ``b2 = (c x b3)/|c x b3|`` with
+    ``T_i = |Y_i|``; ``b3 = -R0 Y_i / T_i``; ``b2 = (b3 x c)/|b3 x c|`` with
     ``c = (cos psi, sin psi, 0)``; ``b1 = b2 x b3``; ``R_bar_i = [b1 b2 b3]``.
+    Sign decision: (46) as printed, ``b2 = c x b3``, gives a level vehicle the
+    heading psi + pi (b1 = (-cos psi, -sin psi, 0)); ``b3 x c`` gives b1 along
+    the projection of c, i.e. heading psi, as in geometric control.
     A vehicle with ``T_i`` below ``MIN_THRUST_FOR_DIRECTION_N`` keeps ``b3 = R0 e3``.
     """
     R0 = np.asarray(R0, dtype=float)
@@ -305,11 +308,11 @@ def vehicle_commands(
     c = np.zeros((n, 3))
     c[:, 0] = np.cos(yaws)
     c[:, 1] = np.sin(yaws)
-    b2 = _cross_rows(c, b3)
+    b2 = _cross_rows(b3, c)
     nb2 = np.sqrt(np.einsum("ij,ij->i", b2, b2))
-    degenerate = nb2 < 1e-9  # thrust axis along the yaw direction: use the load's y axis
+    degenerate = nb2 < 1e-9  # thrust axis along the yaw direction: use the load's x axis as heading
     if np.any(degenerate):
-        b2[degenerate] = _cross_rows(np.broadcast_to(R0[:, 1], (int(degenerate.sum()), 3)), b3[degenerate])
+        b2[degenerate] = _cross_rows(b3[degenerate], np.broadcast_to(R0[:, 0], (int(degenerate.sum()), 3)))
         nb2[degenerate] = np.linalg.norm(b2[degenerate], axis=1)
     b2 /= nb2[:, None]
     b1 = _cross_rows(b2, b3)

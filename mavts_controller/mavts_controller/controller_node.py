@@ -190,7 +190,10 @@ class ControllerNode(Node):
             while self._next_sample_s <= now:  # keep the grid: no burst after a stall
                 self._next_sample_s += self._controller.sample_s
         if self._controller.plan is None:
-            return  # the first plan is on its way; the vehicles are still disarmed or holding
+            # The first plan is on its way (a flight starts from the ground, in IDLE):
+            # keep the vehicles fed with motors-off setpoints rather than silence.
+            self._publish(idle_commands(self._n, self._state.rotation))
+            return
         started = time.perf_counter()
         try:
             vehicles = [self._vehicle_states[i + 1] for i in range(self._n)] if len(self._vehicle_states) >= self._n else []

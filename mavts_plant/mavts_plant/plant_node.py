@@ -62,6 +62,7 @@ class PlantNode(Node):
         self._max_thrust_N = float(self._airframe.vehicle.max_thrust_N)
         self._w_c_m = np.asarray(build_system_model(self._airframe).w_c_m)  # system COM in {F_l}
         self._reported_overruns = 0
+        self._latest_commands: VehicleSetpointArray | None = None
         self._state_pub = self.create_publisher(LoadStateMsg, "load/state", CONTROL_QOS)
         self._vehicles_pub = self.create_publisher(VehicleTelemetryArray, "plant/vehicle_states", CONTROL_QOS)
         self._obstacles_pub = self.create_publisher(MarkerArray, "plant/obstacles", COMMAND_QOS)
@@ -75,6 +76,12 @@ class PlantNode(Node):
             f"compiled = {plant.compiled}, ground = {ground_z_m}")
 
     def _on_commands(self, message: VehicleSetpointArray) -> None:
+        self._latest_commands = message  # converted once per period, in the timer
+
+    def _apply_latest_commands(self) -> None:
+        message, self._latest_commands = self._latest_commands, None
+        if message is None:
+            return
         try:
             commands = dict(setpoints_from_msg(message))
             self._runtime.set_commands([commands[i + 1] for i in range(self._runtime.plant.n)])
@@ -83,6 +90,7 @@ class PlantNode(Node):
                                       throttle_duration_sec=1.0)
 
     def _on_timer(self) -> None:
+        self._apply_latest_commands()
         if self._runtime.advance_to(time.monotonic()):
             self._publish_state()
         if self._runtime.overruns != self._reported_overruns:

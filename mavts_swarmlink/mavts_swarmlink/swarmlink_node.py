@@ -43,7 +43,8 @@ BUS_PARAMETERS = (
               THRUST_FULL_SCALE_N),
 )
 PARAMETERS = BUS_PARAMETERS + (
-    ParamSpec("poll_rate_hz", 500.0, "Hz", "rate of reading the bus and sending heartbeats", 10.0, 5000.0),
+    ParamSpec("poll_rate_hz", 100.0, "Hz", "rate of reading telemetry/heartbeats off the bus (setpoints go out at once)",
+              10.0, 5000.0),
     ParamSpec("health_rate_hz", 2.0, "Hz", "rate of swarmlink/link_health", 0.1, 100.0),
     ParamSpec("command_period_s", 1.0, "s", "arm/mode command repeat period", 0.05, 10.0),
     ParamSpec("publish_raw_frames", False, "", "publish every frame on swarmlink/can_frames (debugging)"),

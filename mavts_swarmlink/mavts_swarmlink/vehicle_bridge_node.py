@@ -29,6 +29,7 @@ from .vehicle_endpoint import VehicleConfig, VehicleEndpoint, VehicleReport
 
 PARAMETERS = BUS_PARAMETERS + (
     ParamSpec("rate_hz", 200.0, "Hz", "rate of reading the bus and updating the flight controllers", 10.0, 5000.0),
+    ParamSpec("keepalive_s", 0.05, "s", "republish unchanged flight-controller setpoints at least this often", 0.005, 1.0),
 )
 
 
@@ -48,6 +49,9 @@ class VehicleBridgeNode(Node):
             raise ParameterError(str(error)) from error
         self._reports: dict[int, VehicleReport] = {}
         self._modes = {endpoint.vehicle_id: endpoint.mode for endpoint in self._endpoints}
+        self._keepalive_s = values["keepalive_s"]
+        self._last_signature: tuple | None = None
+        self._last_publish_s = -float("inf")
         self._commands_pub = self.create_publisher(VehicleSetpointArray, "plant/vehicle_commands", CONTROL_QOS)
         self.create_subscription(VehicleTelemetryArray, "plant/vehicle_states", self._on_states, CONTROL_QOS)
         self.create_timer(1.0 / values["rate_hz"], self._on_timer)
@@ -64,20 +68,27 @@ class VehicleBridgeNode(Node):
             received_s = receive_time_s(frame, now)
             for endpoint in self._endpoints:
                 endpoint.handle(frame, received_s)
-        commands = VehicleSetpointArray()
-        commands.header.stamp = self.get_clock().now().to_msg()
-        commands.header.frame_id = "world"
-        for endpoint in self._endpoints:
-            output = endpoint.output(now)
-            commands.setpoints.append(setpoint_to_msg(endpoint.vehicle_id, output.setpoint))
-            if output.tick is not None:
-                commands.tick = output.tick
+        outputs = [endpoint.output(now) for endpoint in self._endpoints]
+        for endpoint, output in zip(self._endpoints, outputs):
             self._log_mode_change(endpoint.vehicle_id, output.mode)
             try:
                 endpoint.send_due(now, self._reports.get(endpoint.vehicle_id))
             except ValueError as error:
                 self.get_logger().warning(f"vehicle {endpoint.vehicle_id} telemetry not sent: {error}",
                                           throttle_duration_sec=1.0)
+        # The flight controllers' setpoints change only with a new tick or mode: publish those at
+        # once, and otherwise only as a keepalive (the plant holds the last one).
+        signature = tuple((output.mode, output.tick, output.setpoint) for output in outputs)
+        if signature == self._last_signature and now - self._last_publish_s < self._keepalive_s:
+            return
+        self._last_signature, self._last_publish_s = signature, now
+        commands = VehicleSetpointArray()
+        commands.header.stamp = self.get_clock().now().to_msg()
+        commands.header.frame_id = "world"
+        for endpoint, output in zip(self._endpoints, outputs):
+            commands.setpoints.append(setpoint_to_msg(endpoint.vehicle_id, output.setpoint))
+            if output.tick is not None:
+                commands.tick = output.tick
         self._commands_pub.publish(commands)
 
     def _log_mode_change(self, vehicle_id: int, mode: NodeMode) -> None:
