@@ -71,5 +71,9 @@ def check_start_and_goal(controller: Any, realised: RealisedScenario) -> None:
     from mavts_controller.state import LoadState
 
     zero = np.zeros(3)
-    check(LoadState(realised.initial_position_m, realised.initial_rotation, zero, zero), "initial")
+    # The start is a measured state: the controller itself checks it against the
+    # untightened band (Algorithm 1's initialisation), so the same is done here.
+    cons = realised.scenario.constraints
+    check(LoadState(realised.initial_position_m, realised.initial_rotation, zero, zero), "initial",
+          tuple(cons.load_tilt_cos), cons.angular_rate_max_rad_s)
     check(LoadState(realised.goal_position_m, realised.goal_rotation, zero, zero), "goal")

@@ -1,0 +1,178 @@
+"""Output and diagnostics of ``TubeMpcController`` (Algorithm 1).
+
+``build_output`` allocates the commanded wrench u_0,d (``allocation``),
+turns it into per-vehicle commands (45)-(46), and measures every constraint
+margin a controls engineer watches: obstacle clearance, tilt band, rate
+bound, input sets (U_w for u_0,d, Ū for ū), and the tracking error against
+the tube radii of Prop. 2.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from mavts_controller.allocation import allocate, vehicle_commands
+from mavts_controller.feedback import NominalPoint
+from mavts_controller.state import LoadState, VehicleCommand, VehicleState
+
+if TYPE_CHECKING:  # pragma: no cover
+    from mavts_controller.algorithm import NominalPlan, TubeMpcController
+    from mavts_controller.tube import TubeRadii
+
+
+@dataclass(frozen=True)
+class ControlDiagnostics:
+    """What happened in one ``step`` (all margins: positive = inside).
+
+    Attributes
+    ----------
+    t_s : call time [s].
+    mpc_t_s : sample time of the plan in use [s].
+    mpc_status, mpc_success, mpc_iterations, mpc_solve_time_s : of that plan's solve.
+    fallback : "none", "shifted_previous" or "terminal_controller".
+    terminal_constraint_active : Ω_r × Ω_t imposed in that solve.
+    obstacle_clearance_m : min over obstacles of |p0 − c| − r (actual, physical radius) [m].
+    nominal_obstacle_clearance_m : same for p̄0 against r + position tube [m].
+    tilt_cos : e3ᵀR0e3 of the measured load.
+    tilt_margin : distance of tilt_cos to the nearest edge of the paper's band.
+    rate_rad_s, rate_margin_rad_s : ‖ω0‖ and ω_max − ‖ω0‖ [rad/s].
+    force_N, torque_Nm : commanded wrench u_0,d [N, N·m; {F_c}].
+    wrench_margin_h_N, wrench_margin_z_N, wrench_margin_tau_Nm : margins of u_0,d in U_w.
+    nominal_margin_h_N, nominal_margin_z_N, nominal_margin_tau_Nm : margins of ū in Ū.
+    allocation_feasible : ``allocation.allocate`` reproduced u_0,d exactly.
+    allocation_residual : ‖BΥ − u_0,d‖ [N, N·m mixed norm].
+    attitude_error, position_error_m, velocity_error_m_s, rate_error_rad_s :
+        tracking errors ‖e‖ = sin θ̃, ‖p̃‖, ‖ṽ‖, ‖ω0 − R0ᵀR̄0ω̄0‖.
+    inside_tube : every tracking error within its radius of Prop. 2.
+    """
+
+    t_s: float
+    mpc_t_s: float
+    mpc_status: str
+    mpc_success: bool
+    mpc_iterations: int
+    mpc_solve_time_s: float
+    fallback: str
+    terminal_constraint_active: bool
+    obstacle_clearance_m: float
+    nominal_obstacle_clearance_m: float
+    tilt_cos: float
+    tilt_margin: float
+    rate_rad_s: float
+    rate_margin_rad_s: float
+    force_N: np.ndarray
+    torque_Nm: np.ndarray
+    wrench_margin_h_N: float
+    wrench_margin_z_N: float
+    wrench_margin_tau_Nm: float
+    nominal_margin_h_N: float
+    nominal_margin_z_N: float
+    nominal_margin_tau_Nm: float
+    allocation_feasible: bool
+    allocation_residual: float
+    attitude_error: float
+    position_error_m: float
+    velocity_error_m_s: float
+    rate_error_rad_s: float
+    inside_tube: bool
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    """Result of ``TubeMpcController.step``/``feedback``.
+
+    Attributes
+    ----------
+    commands : one VehicleCommand per vehicle (attitude R̄_i, body rate, thrust T_i).
+    nominal : the nominal point ζ̄(t), ū(t) used by the feedback.
+    tube : tube radii of Prop. 2.
+    diagnostics : ControlDiagnostics.
+    thrust_vectors_N : (n, 3) allocated Υ_i [N; {F_l}].
+    """
+
+    commands: list[VehicleCommand]
+    nominal: NominalPoint
+    tube: "TubeRadii"
+    diagnostics: ControlDiagnostics
+    thrust_vectors_N: np.ndarray
+
+
+def _norm(a: np.ndarray) -> float:
+    # math on a 3-vector: np.linalg.norm's dispatch costs ~3 µs a call (hot path)
+    return math.sqrt(float(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]))
+
+
+def _yaw_of(R: np.ndarray) -> float:
+    """Heading of the load's x axis in {E} [rad] (vehicles keep the load's yaw)."""
+    return float(math.atan2(R[1, 0], R[0, 0]))
+
+
+def build_output(ctrl: "TubeMpcController", load_state: LoadState,
+                 vehicle_states: Sequence[VehicleState], nominal: NominalPoint,
+                 F_0d: np.ndarray, tau_0d: np.ndarray, plan: "NominalPlan",
+                 t_s: float, previous: tuple[float, list[VehicleCommand]] | None
+                 ) -> ControlOutput:
+    """Allocate, command and measure margins (see module docstring).
+
+    ``previous`` = (time [s], commands) of the last call: the commanded body
+    rate is then the finite difference of the commanded attitudes.
+    """
+    del vehicle_states  # the allocation is open-loop in the vehicles' attitude ((45)-(46))
+    alloc = allocate(F_0d, tau_0d, ctrl.model, ctrl.airframe)
+    yaw = _yaw_of(load_state.rotation)
+    if previous is not None and t_s - previous[0] > 0.0:
+        commands = vehicle_commands(alloc, load_state.rotation, yaw, previous[1],
+                                    t_s - previous[0])
+    else:
+        commands = vehicle_commands(alloc, load_state.rotation, yaw)
+    c = ctrl.constraints
+    ws = ctrl.wrench_set
+    tight = ctrl.tightened
+    lim = ctrl.airframe.limits
+    tube = ctrl.tube
+    p0, R0 = load_state.position_m, load_state.rotation
+    clear = min((_norm(p0 - ob.centre_m) - ob.radius_m for ob in c.obstacles),
+                default=math.inf)
+    nclear = min((_norm(nominal.position_m - ob.centre_m) - ob.radius_m
+                  - c.obstacle_inflation_m for ob in c.obstacles), default=math.inf)
+    tilt = float(R0[2, 2])
+    rate = _norm(load_state.angular_velocity_rad_s)
+    F_bar, tau_bar = nominal.force_N, nominal.torque_Nm
+    Q = R0.T @ nominal.rotation
+    # so3.attitude_error(R0, R̄0) = ½(Q − Qᵀ)^∨, written out for speed
+    e = 0.5 * np.array([Q[2, 1] - Q[1, 2], Q[0, 2] - Q[2, 0], Q[1, 0] - Q[0, 1]])
+    errors = {
+        "attitude_error": _norm(e),
+        "position_error_m": _norm(p0 - nominal.position_m),
+        "velocity_error_m_s": _norm(load_state.velocity_m_s - nominal.velocity_m_s),
+        "rate_error_rad_s": _norm(load_state.angular_velocity_rad_s
+                                  - Q @ nominal.angular_velocity_rad_s),
+    }
+    inside = (errors["attitude_error"] <= tube.attitude_error
+              and errors["position_error_m"] <= tube.position_m
+              and errors["velocity_error_m_s"] <= tube.velocity_m_s
+              and errors["rate_error_rad_s"] <= tube.angular_velocity_rad_s)
+    sol = plan.solution
+    diag = ControlDiagnostics(
+        t_s=float(t_s), mpc_t_s=plan.t_s, mpc_status=sol.status, mpc_success=sol.success,
+        mpc_iterations=sol.iterations, mpc_solve_time_s=sol.solve_time_s,
+        fallback=sol.fallback, terminal_constraint_active=sol.terminal_constraint_active,
+        obstacle_clearance_m=clear, nominal_obstacle_clearance_m=nclear,
+        tilt_cos=tilt, tilt_margin=min(tilt - lim.tilt_cos_min, lim.tilt_cos_max - tilt),
+        rate_rad_s=rate, rate_margin_rad_s=lim.omega_max_rad_s - rate,
+        force_N=np.asarray(F_0d, float).copy(), torque_Nm=np.asarray(tau_0d, float).copy(),
+        wrench_margin_h_N=ws.F_m_h_N - math.hypot(F_0d[0], F_0d[1]),
+        wrench_margin_z_N=ws.F_m_z_N - abs(F_0d[2] + ws.F_z_centre_N),
+        wrench_margin_tau_Nm=ws.tau_m_Nm - _norm(tau_0d),
+        nominal_margin_h_N=tight.F_bar_m_h_N - math.hypot(F_bar[0], F_bar[1]),
+        nominal_margin_z_N=tight.F_bar_m_z_N - abs(F_bar[2] + tight.F_z_centre_N),
+        nominal_margin_tau_Nm=tight.tau_bar_m_Nm - _norm(tau_bar),
+        allocation_feasible=bool(alloc.feasible), allocation_residual=float(np.linalg.norm(alloc.residual)),
+        inside_tube=bool(inside), **errors)
+    return ControlOutput(commands=list(commands), nominal=nominal, tube=tube, diagnostics=diag,
+                         thrust_vectors_N=np.asarray(alloc.thrust_vectors_N, float))
