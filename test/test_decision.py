@@ -143,3 +143,16 @@ def test_limits_reject_inconsistent_configuration() -> None:
         DecisionLimits(workspace_min_m=(0.0, 0.0, 0.0), workspace_max_m=(1.0, -1.0, 1.0))
     with pytest.raises(ValueError, match="radius_m"):
         DecisionLimits(obstacles=(Obstacle(center_m=(0.0, 0.0, 0.0), radius_m=-1.0),))
+
+
+def test_landing_ends_on_the_ground_even_off_the_landing_pose() -> None:
+    """A landing detector: ground height and at rest; a small offset or tilt does not keep it flying."""
+    logic = flying_logic()
+    assert logic.request_mode(FlightMode.LANDING).accepted
+    tilted = exp_so3(np.array([0.15, 0.0, 0.0])) @ PAPER_GOAL_ROTATION
+    logic.update_state(state_at((0.4, -0.3, 10.0), rotation=tilted, speed_m_s=0.3))
+    assert logic.mode == FlightMode.LANDING      # still moving
+    logic.update_state(state_at((0.4, -0.3, 9.5), rotation=tilted))
+    assert logic.mode == FlightMode.LANDING      # at rest but 0.5 m above the ground
+    logic.update_state(state_at((0.4, -0.3, 10.0), rotation=tilted))
+    assert logic.mode == FlightMode.IDLE

@@ -66,6 +66,7 @@ def test_ground_holds_the_load_until_lift_exceeds_weight(airframe) -> None:
     assert runtime.grounded                             # came down and stopped at the ground
     assert plant.position_m()[2] == pytest.approx(0.0, abs=1e-12)
     np.testing.assert_allclose(plant.velocity_m_s(), 0.0, atol=1e-12)
+    assert plant.rotation()[2, 2] == pytest.approx(1.0, abs=1e-12)  # settled level on its gear
 
 
 def test_same_seed_same_disturbances(airframe) -> None:

@@ -199,7 +199,7 @@ class DecisionLogic:
                 self.mode = FlightMode.HOLD
             else:
                 self.mode = FlightMode.FLIGHT
-        elif self.mode == FlightMode.LANDING and self._at(self._landing_pose(), state):
+        elif self.mode == FlightMode.LANDING and self._landed(state):
             self.mode = FlightMode.IDLE
         return self.mode
 
@@ -291,6 +291,18 @@ class DecisionLogic:
     def _enter_hold(self, state: LoadState) -> None:
         self.hold_position_m = np.array(state.position_m)
         self.hold_rotation = np.array(state.rotation)
+
+    def _landed(self, state: LoadState) -> bool:
+        """At ground height and at rest, wherever it touched down (a landing detector).
+
+        The horizontal position and the attitude are not required: once on the
+        ground the load cannot correct them, and waiting for them would keep
+        the vehicles lifting against the ground forever.
+        """
+        assert self.ground_position_m is not None
+        height_error_m = abs(float(state.position_m[2] - self.ground_position_m[2]))
+        return (height_error_m <= self.limits.position_tolerance_m
+                and float(np.linalg.norm(state.velocity_m_s)) <= self.limits.landed_speed_m_s)
 
     def _at(self, pose: tuple[FloatArray, FloatArray], state: LoadState) -> bool:
         position, rotation = pose

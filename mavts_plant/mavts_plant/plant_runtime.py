@@ -13,7 +13,8 @@ without ground): the system COM cannot go below ``ground_z_m`` ({E} is z
 down, so "below" is z > ground_z_m). While the load rests there it is held
 still (v = 0, omega = 0) until the vehicles' total lift
 sum_i T_i e3'R_i e3 exceeds the weight m_t g; a descent that reaches the
-ground stops there (an inelastic touchdown).
+ground stops there (an inelastic touchdown) and the load settles level on its
+landing gear, keeping its yaw.
 """
 from __future__ import annotations
 
@@ -160,11 +161,11 @@ class RealTimePlant:
             self._touch_down()
 
     def _touch_down(self) -> None:
-        """Rest where the load meets the ground; the pose is then held exactly."""
+        """Rest where the load meets the ground, settled level on its gear (yaw kept); then held."""
         self.grounded = True
         position = self.plant.position_m().copy()
         position[2] = self.ground_z_m
-        self._ground_pose = (position, self.plant.rotation().copy())
+        self._ground_pose = (position, level_vehicle_rotation(self.plant.rotation()))
         self._hold_on_ground()
 
     def _hold_on_ground(self) -> None:
