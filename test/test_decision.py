@@ -83,7 +83,8 @@ def test_pilot_transitions_and_automatic_ends() -> None:
     refused = logic.request_mode(FlightMode.FLIGHT)
     assert not refused.accepted and "IDLE -> FLIGHT is not allowed" in refused.reason
     assert logic.request_mode(FlightMode.TAKEOFF).accepted
-    np.testing.assert_allclose(logic.reference().position_m, (0.0, 0.0, 8.0))  # 2 m up, z down
+    # The take-off pose is 2 m up (z down); the reference leads the measured height by 0.5 m.
+    np.testing.assert_allclose(logic.reference().position_m, (0.0, 0.0, 9.5))
     logic.update_state(state_at((0.0, 0.0, 9.0)))
     assert logic.mode == FlightMode.TAKEOFF  # not there yet
     assert logic.set_goal((0.0, 0.0, 0.0), PAPER_GOAL_ROTATION).accepted
@@ -156,3 +157,20 @@ def test_landing_ends_on_the_ground_even_off_the_landing_pose() -> None:
     assert logic.mode == FlightMode.LANDING      # at rest but 0.5 m above the ground
     logic.update_state(state_at((0.4, -0.3, 10.0), rotation=tilted))
     assert logic.mode == FlightMode.IDLE
+
+
+def test_takeoff_and_landing_references_lead_by_a_bounded_height() -> None:
+    logic = DecisionLogic(limits=LIMITS)
+    logic.update_state(state_at((1.0, 2.0, 10.0)))
+    assert logic.request_mode(FlightMode.TAKEOFF).accepted
+    for z in (10.0, 9.7, 8.4):
+        logic.update_state(state_at((1.0, 2.0, z), speed_m_s=0.4))
+        assert logic.reference().position_m[2] == pytest.approx(max(8.0, z - LIMITS.vertical_lead_m))
+    logic.update_state(state_at((1.0, 2.0, 8.0)))
+    assert logic.mode == FlightMode.HOLD
+    assert logic.set_goal((3.0, 0.0, 2.0), PAPER_GOAL_ROTATION).accepted
+    assert logic.request_mode(FlightMode.FLIGHT).accepted
+    logic.update_state(state_at((3.0, 0.0, 2.0)))
+    assert logic.request_mode(FlightMode.LANDING).accepted
+    reference = logic.reference()
+    np.testing.assert_allclose(reference.position_m, (3.0, 0.0, 2.5))  # down where it is, 0.5 m lead

@@ -82,6 +82,9 @@ class DecisionLimits:
     obstacle_margin_m : extra clearance from an obstacle's surface [m]
         (the position tube radius is the natural choice).
     takeoff_height_m : climb of the take-off pose above the ground pose [m].
+    vertical_lead_m : during take-off and landing the reference leads the
+        measured height by at most this much [m], so climbs and descents stay
+        gentle instead of the NMPC's fastest admissible motion.
     position_tolerance_m, attitude_tolerance_rad : "pose reached" bounds
         that end TAKEOFF (-> FLIGHT) and LANDING (-> IDLE).
     landed_speed_m_s : speed below which the load counts as at rest [m/s].
@@ -96,6 +99,7 @@ class DecisionLimits:
     obstacles: tuple[Obstacle, ...] = ()
     obstacle_margin_m: float = 0.3
     takeoff_height_m: float = 2.0
+    vertical_lead_m: float = 0.5
     position_tolerance_m: float = 0.15
     attitude_tolerance_rad: float = 0.1
     landed_speed_m_s: float = 0.1
@@ -110,6 +114,8 @@ class DecisionLimits:
         if any(lo >= hi for lo, hi in zip(self.workspace_min_m, self.workspace_max_m)):
             raise ValueError(f"workspace_min_m {self.workspace_min_m} must be below workspace_max_m "
                              f"{self.workspace_max_m} on every axis")
+        if not math.isfinite(float(self.vertical_lead_m)) or self.vertical_lead_m <= 0.0:
+            raise ValueError(f"vertical_lead_m must be finite and > 0, got {self.vertical_lead_m}")
         for name in ("obstacle_margin_m", "takeoff_height_m", "position_tolerance_m", "attitude_tolerance_rad",
                      "landed_speed_m_s", "joystick_max_speed_m_s", "joystick_max_yaw_rate_rad_s"):
             value = float(getattr(self, name))
@@ -182,6 +188,7 @@ class DecisionLogic:
     ground_rotation: FloatArray | None = None
     hold_position_m: FloatArray | None = None
     hold_rotation: FloatArray | None = None
+    landing_position_m: FloatArray | None = None
     goal_sequence: int = 0
     last_state: LoadState | None = field(default=None, repr=False)
 
@@ -221,6 +228,11 @@ class DecisionLogic:
             return Outcome(False, "no goal set: send a goal_pose before switching to FLIGHT")
         if target == FlightMode.HOLD:
             self._enter_hold(self.last_state)
+        if target == FlightMode.LANDING:
+            # Land where the load is (a pilot's "land here"), at ground height.
+            assert self.ground_position_m is not None
+            self.landing_position_m = np.array([self.last_state.position_m[0], self.last_state.position_m[1],
+                                                self.ground_position_m[2]])
         previous = self.mode
         self.mode = target
         return Outcome(True, f"{previous.name} -> {target.name}")
@@ -271,12 +283,14 @@ class DecisionLogic:
             position, rotation = self.ground_position_m, self.ground_rotation
         elif self.mode == FlightMode.TAKEOFF:
             position, rotation = self._takeoff_pose()
+            position = self._vertical_lead(position)
         elif self.mode == FlightMode.FLIGHT:
             position, rotation = self.goal_position_m, self.goal_rotation
         elif self.mode == FlightMode.HOLD:
             position, rotation = self.hold_position_m, self.hold_rotation
         else:
             position, rotation = self._landing_pose()
+            position = self._vertical_lead(position)
         return LoadReference(position_m=position, rotation=rotation, mode=self.mode.reference_mode)
 
     # ---------------------------------------------------------------- helpers
@@ -286,7 +300,17 @@ class DecisionLogic:
 
     def _landing_pose(self) -> tuple[FloatArray, FloatArray]:
         assert self.ground_position_m is not None and self.ground_rotation is not None
-        return self.ground_position_m, self.ground_rotation
+        position = self.ground_position_m if self.landing_position_m is None else self.landing_position_m
+        return position, self.ground_rotation
+
+    def _vertical_lead(self, target_m: FloatArray) -> FloatArray:
+        """The target with its height at most ``vertical_lead_m`` from the measured height."""
+        assert self.last_state is not None
+        z_m = float(self.last_state.position_m[2])
+        lead = self.limits.vertical_lead_m
+        position = np.array(target_m, dtype=float)
+        position[2] = z_m + float(np.clip(position[2] - z_m, -lead, lead))
+        return position
 
     def _enter_hold(self, state: LoadState) -> None:
         self.hold_position_m = np.array(state.position_m)
