@@ -31,6 +31,17 @@ def installed_executable(env: dict[str, str], package: str, executable: str) -> 
     raise AssertionError(f"{package}/{executable} is not installed under AMENT_PREFIX_PATH (run scripts/mavts setup)")
 
 
+def stop_process_group(process: subprocess.Popen) -> None:
+    """SIGINT the process's group (started with ``start_new_session``), then SIGKILL it if it lingers."""
+    if process.poll() is None:
+        os.killpg(process.pid, signal.SIGINT)
+        try:
+            process.wait(timeout=STOP_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait(timeout=STOP_TIMEOUT_S)
+
+
 @contextmanager
 def node_process(command: list[str], env: dict[str, str], log_path: Path) -> Iterator[subprocess.Popen]:
     """Start ``command`` (a node) with its output in ``log_path``; SIGINT then kill on exit."""
@@ -39,13 +50,7 @@ def node_process(command: list[str], env: dict[str, str], log_path: Path) -> Ite
         try:
             yield process
         finally:
-            if process.poll() is None:
-                os.killpg(process.pid, signal.SIGINT)
-                try:
-                    process.wait(timeout=STOP_TIMEOUT_S)
-                except subprocess.TimeoutExpired:
-                    os.killpg(process.pid, signal.SIGKILL)
-                    process.wait(timeout=STOP_TIMEOUT_S)
+            stop_process_group(process)
 
 
 @contextmanager

@@ -23,6 +23,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from ros_harness import stop_process_group
+
 REPO = Path(__file__).resolve().parent.parent
 FALLBACK_DIR = REPO / "tools" / "ros2_fallback"
 CLI = [sys.executable, "-m", "mavts_ros2_fallback.cli"]
@@ -139,17 +141,6 @@ def ros2_parallel(env: dict[str, str], *commands: list[str]) -> list[subprocess.
     return results
 
 
-def stop(process: subprocess.Popen) -> None:
-    """SIGINT the process group, then SIGKILL it if it does not end."""
-    if process.poll() is None:
-        os.killpg(process.pid, signal.SIGINT)
-        try:
-            process.wait(timeout=STOP_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            os.killpg(process.pid, signal.SIGKILL)
-            process.wait(timeout=STOP_TIMEOUT_S)
-
-
 def start_script(source: str, args: list[str], env: dict[str, str], tmp_path: Path,
                  name: str) -> tuple[subprocess.Popen, Path]:
     """Start a Python script in its own session; wait until it printed READY."""
@@ -162,7 +153,7 @@ def start_script(source: str, args: list[str], env: dict[str, str], tmp_path: Pa
     deadline = time.monotonic() + READY_TIMEOUT_S
     while "READY" not in log.read_text():
         if process.poll() is not None or time.monotonic() > deadline:
-            stop(process)
+            stop_process_group(process)
             pytest.fail(f"{name} did not start: {log.read_text()[-2000:]}")
         time.sleep(0.05)
     return process, log
@@ -180,7 +171,7 @@ def talker(env: dict[str, str], tmp_path: Path) -> Iterator[dict[str, str]]:
     try:
         yield env
     finally:
-        stop(process)
+        stop_process_group(process)
 
 
 def first_document(text: str) -> str:
@@ -250,7 +241,7 @@ def test_hz_reports_the_publishing_rate_and_ctrl_c_exits_cleanly(talker: dict[st
         os.killpg(process.pid, signal.SIGINT)
         rest, err = process.communicate(timeout=STOP_TIMEOUT_S)
     finally:
-        stop(process)
+        stop_process_group(process)
     assert process.returncode == 0, err
     assert "Traceback" not in err
     output = "".join(lines) + rest
@@ -270,7 +261,7 @@ def test_pub_once_reaches_a_subscriber_in_another_process(env: dict[str, str], t
         result = ros2(env, "topic", "pub", "--once", "/fallback_cmd", "std_msgs/msg/String", "{data: ping 7}")
         listener.wait(timeout=CLI_TIMEOUT_S)
     finally:
-        stop(listener)
+        stop_process_group(listener)
     assert result.returncode == 0, result.stderr
     assert "publishing #1: std_msgs.msg.String(data='ping 7')" in result.stdout
     assert "RECEIVED:ping 7" in log.read_text()
@@ -482,7 +473,7 @@ def test_workspace_message_echo_show_and_executable_lookup(env: dict[str, str], 
     try:
         echoed = ros2(ws_env, "topic", "echo", "--once", "/fallback_load_state")
     finally:
-        stop(process)
+        stop_process_group(process)
     assert echoed.returncode == 0, echoed.stderr
     message = yaml.safe_load(first_document(echoed.stdout))
     assert message["header"]["frame_id"] == "world"
