@@ -6,11 +6,11 @@ import pytest
 
 from mavts_controller.airframe import load_airframe
 from mavts_controller.state import VehicleCommand
-from mavts_plant.plant_runtime import PlantTiming, RealTimePlant, build_plant
+from mavts_plant.plant_runtime import RealTimePlant, build_plant
+from mavts_plant.simulator import SimulationSettings
 from mavts_plant.scenario import scenario_from_dict
 
 LEVEL = np.eye(3)
-TIMING = PlantTiming(compile_plant=False)
 
 
 def ground_scenario() -> dict:
@@ -35,7 +35,8 @@ def commands(n: int, thrust_N: float) -> list[VehicleCommand]:
 
 
 def test_catches_up_then_counts_overruns(airframe) -> None:
-    plant, disturbance, _, _ = build_plant(airframe, scenario_from_dict(ground_scenario()), TIMING, seed=3)
+    plant, disturbance, _ = build_plant(airframe, scenario_from_dict(ground_scenario()),
+                                        SimulationSettings(seed=3, compile_plant=False))
     runtime = RealTimePlant(plant, disturbance, start_time_s=100.0, max_catch_up_periods=5, ground_z_m=0.0)
     runtime.set_commands(commands(plant.n, 0.0))
     assert runtime.advance_to(100.0) == 0
@@ -47,7 +48,8 @@ def test_catches_up_then_counts_overruns(airframe) -> None:
 
 
 def test_ground_holds_the_load_until_lift_exceeds_weight(airframe) -> None:
-    plant, disturbance, _, _ = build_plant(airframe, scenario_from_dict(ground_scenario()), TIMING, seed=0)
+    plant, disturbance, _ = build_plant(airframe, scenario_from_dict(ground_scenario()),
+                                        SimulationSettings(seed=0, compile_plant=False))
     runtime = RealTimePlant(plant, disturbance, start_time_s=0.0, ground_z_m=0.0)
     weight_N = plant.model.rigid_body.m_t_kg * plant.model.rigid_body.gravity_m_s2
     runtime.set_commands(commands(plant.n, 0.0))  # motors idle: it rests
@@ -73,14 +75,16 @@ def test_same_seed_same_disturbances(airframe) -> None:
     scenario = dict(ground_scenario(), disturbance={"vehicle_rad_s2": 1.0, "load_m_s2": 1.0, "load_rad_s2": 1.0})
     draws = []
     for _ in range(2):
-        _, disturbance, _, _ = build_plant(airframe, scenario_from_dict(scenario), TIMING, seed=11)
+        _, disturbance, _ = build_plant(airframe, scenario_from_dict(scenario),
+                                        SimulationSettings(seed=11, compile_plant=False))
         draws.append(np.concatenate([disturbance.at(t).as_vector() for t in (0.0, 0.01, 0.02)]))
     np.testing.assert_array_equal(draws[0], draws[1])
     assert np.all(np.abs(draws[0]) <= 1.0) and np.any(draws[0] != 0.0)
 
 
 def test_wrong_number_of_commands_is_refused(airframe) -> None:
-    plant, disturbance, _, _ = build_plant(airframe, scenario_from_dict(ground_scenario()), TIMING, seed=0)
+    plant, disturbance, _ = build_plant(airframe, scenario_from_dict(ground_scenario()),
+                                        SimulationSettings(seed=0, compile_plant=False))
     runtime = RealTimePlant(plant, disturbance, start_time_s=0.0)
     with pytest.raises(ValueError, match="n = 3"):
         runtime.set_commands(commands(2, 1.0))

@@ -24,7 +24,8 @@ from mavts_controller.conversions import (WORLD_FRAME_ID, load_state_to_msg, poi
 from mavts_controller.node_params import (COMMAND_QOS, CONTROL_QOS, ParameterError, ParamSpec, declare_parameters,
                                           run_nodes)
 from mavts_msgs.msg import VehicleSetpointArray, VehicleTelemetryArray, LoadState as LoadStateMsg
-from mavts_plant.plant_runtime import PlantTiming, RealTimePlant, build_plant, vehicle_status_flags
+from mavts_plant.plant_runtime import RealTimePlant, build_plant, vehicle_status_flags
+from mavts_plant.simulator import SimulationSettings
 from mavts_plant.scenario import load_scenario
 
 PARAMETERS = (
@@ -48,11 +49,11 @@ class PlantNode(Node):
         try:
             self._airframe = load_airframe(values["airframe"])
             scenario = load_scenario(values["scenario"])
-            timing = PlantTiming(plant_step_s=values["plant_step_s"], control_period_s=values["control_period_s"],
-                                 fc_rate_hz=values["fc_rate_hz"],
-                                 actuator_time_constant_s=values["actuator_time_constant_s"],
-                                 compile_plant=values["compile_plant"])
-            plant, disturbance, self._realised, _ = build_plant(self._airframe, scenario, timing, values["seed"])
+            settings = SimulationSettings(seed=values["seed"], plant_step_s=values["plant_step_s"],
+                                          control_period_s=values["control_period_s"], fc_rate_hz=values["fc_rate_hz"],
+                                          actuator_time_constant_s=values["actuator_time_constant_s"],
+                                          compile_plant=values["compile_plant"])
+            plant, disturbance, self._realised = build_plant(self._airframe, scenario, settings)
         except (ValueError, OSError) as error:
             raise ParameterError(str(error)) from error
         ground_z_m = float(self._realised.initial_position_m[2]) if values["ground"] else None

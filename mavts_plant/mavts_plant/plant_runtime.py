@@ -19,69 +19,30 @@ landing gear, keeping its yaw.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
-from mavts_plant.actuator import ActuatorParams
 from mavts_plant.disturbance import DisturbanceGenerator
-from mavts_plant.flight_controller import FlightControllerParams
-from mavts_plant.plant import Plant, PlantConfig, commands_to_vector, plant_model_from_airframe, rotor_params_from_airframe
+from mavts_plant.plant import Plant, commands_to_vector
 from mavts_plant.rigid_body import pack_rigid_body_numeric
 from mavts_plant.scenario import RealisedScenario, Scenario
+from mavts_plant.simulator import (SimulationSettings, build_plant as build_simulator_plant, level_vehicle_rotation,
+                                   reset_at_start, start_disturbances)
 
 E3 = np.array([0.0, 0.0, 1.0])
-# Seed stream of the disturbances: the offline simulator uses the same one, so
-# a seed gives the same draws in both.
-DISTURBANCE_STREAM = 0xD157
 
 
-@dataclass(frozen=True)
-class PlantTiming:
-    """Plant timing [s, s, Hz] and model switches (see docs of mavts_plant.plant)."""
+def build_plant(airframe, scenario: Scenario, settings: SimulationSettings
+                ) -> tuple[Plant, DisturbanceGenerator, RealisedScenario]:
+    """Plant, disturbance generator and realised scenario of one seeded run, reset at the start state.
 
-    plant_step_s: float = 0.001
-    control_period_s: float = 0.01
-    fc_rate_hz: float = 500.0
-    actuator_time_constant_s: float | None = None
-    actuator_delay_s: float | None = None
-    flapping_rad_per_m_s: float | None = None
-    compile_plant: bool = True
-    fc_law: str = "compiled"
-
-
-def level_vehicle_rotation(R0: np.ndarray) -> np.ndarray:
-    """Vehicle attitude with R_i e3 = e3 and the load's heading (thrust straight up)."""
-    from mavts_controller.so3 import exp_so3
-    z = R0[:, 2]
-    axis = np.cross(z, E3)
-    s, c = float(np.linalg.norm(axis)), float(z[2])
-    if s < 1e-12:
-        return R0.copy()
-    return exp_so3(axis / s * math.atan2(s, c)) @ R0
-
-
-def build_plant(airframe, scenario: Scenario, timing: PlantTiming, seed: int
-                ) -> tuple[Plant, DisturbanceGenerator, RealisedScenario, ActuatorParams]:
-    """Plant, disturbance generator and realised scenario of one seeded run, reset at the start state."""
-    realised = scenario.realise(seed)
-    T_a = timing.actuator_time_constant_s or airframe.vehicle.actuator_time_constant_s
-    tau_a = airframe.vehicle.actuator_delay_s if timing.actuator_delay_s is None else timing.actuator_delay_s
-    actuator = ActuatorParams(time_constant_s=float(T_a), delay_s=float(tau_a))
-    rotor_overrides = {} if timing.flapping_rad_per_m_s is None else {"flapping_rad_per_m_s": timing.flapping_rad_per_m_s}
-    config = PlantConfig(step_s=timing.plant_step_s, control_period_s=timing.control_period_s, actuator=actuator,
-                         rotor=rotor_params_from_airframe(airframe, **rotor_overrides),
-                         fc=FlightControllerParams(rate_hz=timing.fc_rate_hz, law=timing.fc_law),
-                         disturbance=scenario.disturbance, compile=timing.compile_plant)
-    model = plant_model_from_airframe(airframe)
-    plant = Plant(model, config)
-    n = model.n
-    hover_thrust_N = model.rigid_body.m_t_kg * model.rigid_body.gravity_m_s2 / n
-    plant.reset(realised.initial_position_m, realised.initial_rotation, np.zeros(3), np.zeros(3),
-                [level_vehicle_rotation(realised.initial_rotation)] * n, np.full(n, hover_thrust_N))
-    sequence = np.random.SeedSequence([int(seed), DISTURBANCE_STREAM])
-    disturbance = DisturbanceGenerator(scenario.disturbance, n, int(sequence.generate_state(1)[0]))
-    return plant, disturbance, realised, actuator
+    The same construction as the offline simulator's (one seed gives the same
+    start and the same disturbance draws in both).
+    """
+    realised = scenario.realise(settings.seed)
+    plant = build_simulator_plant(airframe, scenario, settings)
+    reset_at_start(plant, realised)
+    return plant, start_disturbances(scenario, plant.model.n, settings.seed), realised
 
 
 class RealTimePlant:

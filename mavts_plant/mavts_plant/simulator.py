@@ -203,6 +203,20 @@ def build_plant(airframe: Any, scenario: Scenario, settings: SimulationSettings,
     return plant
 
 
+def reset_at_start(plant: Plant, realised: RealisedScenario) -> None:
+    """Start state of a run: the realised pose at rest, vehicles level, each giving m_t g / n."""
+    rb, n = plant.model.rigid_body, plant.model.n
+    R_level = level_vehicle_rotation(realised.initial_rotation)
+    plant.reset(realised.initial_position_m, realised.initial_rotation, np.zeros(3), np.zeros(3),
+                [R_level] * n, np.full(n, rb.m_t_kg * rb.gravity_m_s2 / n))
+
+
+def start_disturbances(scenario: Scenario, n: int, seed: int) -> DisturbanceGenerator:
+    """The run's disturbance generator: a stream of ``seed`` of its own, so a seed gives the same draws everywhere."""
+    sequence = np.random.SeedSequence([int(seed), _DISTURBANCE_STREAM])
+    return DisturbanceGenerator(scenario.disturbance, n, int(sequence.generate_state(1)[0]))
+
+
 def simulate(airframe: Any, scenario: Scenario, settings: SimulationSettings, controller: Any | None = None,
              progress: Callable[[float, float], None] | None = None,
              plant_cache: dict | None = None) -> SimulationResult:
@@ -222,9 +236,7 @@ def simulate(airframe: Any, scenario: Scenario, settings: SimulationSettings, co
 
     n = model.n
     R0 = realised.initial_rotation
-    R_level = level_vehicle_rotation(R0)
-    hover_thrust = model.rigid_body.m_t_kg * model.rigid_body.gravity_m_s2 / n
-    plant.reset(realised.initial_position_m, R0, np.zeros(3), np.zeros(3), [R_level] * n, np.full(n, hover_thrust))
+    reset_at_start(plant, realised)
     reference = LoadReference(position_m=realised.goal_position_m, rotation=realised.goal_rotation, mode="flight")
     if settings.start_at_first_command:
         # Decision D7: the vehicles start where the controller wants them at t = 0 (as if it
@@ -238,8 +250,7 @@ def simulate(airframe: Any, scenario: Scenario, settings: SimulationSettings, co
             thrusts = np.clip([c.thrust_N for c in first.commands], 0.0, float(airframe.vehicle.max_thrust_N))
             plant.reset(realised.initial_position_m, R0, np.zeros(3), np.zeros(3),
                         [np.asarray(c.rotation_cmd) for c in first.commands], thrusts)
-    seq = np.random.SeedSequence([settings.seed, _DISTURBANCE_STREAM])
-    disturbance = DisturbanceGenerator(scenario.disturbance, n, int(seq.generate_state(1)[0]))
+    disturbance = start_disturbances(scenario, n, settings.seed)
 
     n_ticks = int(round(scenario.duration_s / settings.control_period_s))
     series = TimeSeries.allocate(n_ticks + 1, n)

@@ -111,6 +111,24 @@ class EndpointBase:
             handled += 1
         return handled
 
+    def update(self, now_s: float):  # pragma: no cover - abstract
+        """Apply the endpoint's timeouts at ``now_s``."""
+        raise NotImplementedError
+
+    def poll_collected(self, now_s: float, max_frames: int, rx_timestamps: bool) -> list:
+        """Handle every waiting frame, then the timeouts; returns what ``handle`` delivered.
+
+        Subclasses' ``handle`` appends delivered items to ``self._collected``
+        while it is a list (setpoints on a vehicle, telemetry/heartbeats on the load).
+        """
+        self._collected = collected = []
+        try:
+            self.receive_all(now_s, max_frames, rx_timestamps)
+        finally:
+            self._collected = None
+        self.update(now_s)
+        return collected
+
     def heartbeat_frames(self, now_s: float) -> TxFrames:  # pragma: no cover - abstract
         raise NotImplementedError
 

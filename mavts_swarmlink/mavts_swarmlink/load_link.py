@@ -255,13 +255,7 @@ class LoadLink(EndpointBase):
 
         Returns the telemetry samples and heartbeats delivered, in order.
         """
-        self._collected = collected = []
-        try:
-            self.receive_all(now_s, max_frames, rx_timestamps)
-        finally:
-            self._collected = None
-        self.update(now_s)
-        return collected
+        return self.poll_collected(now_s, max_frames, rx_timestamps)
 
     def online(self, now_s: float) -> dict[int, bool]:
         self.update(now_s)

@@ -356,13 +356,7 @@ class VehicleEndpoint(EndpointBase):
 
     def poll(self, now_s: float, max_frames: int = 10_000, rx_timestamps: bool = False) -> list[Setpoint]:
         """Handle every frame waiting on the bus; returns the setpoints delivered."""
-        self._collected = collected = []
-        try:
-            self.receive_all(now_s, max_frames, rx_timestamps)
-        finally:
-            self._collected = None
-        self.update(now_s)
-        return collected
+        return self.poll_collected(now_s, max_frames, rx_timestamps)
 
     def counters_snapshot(self) -> Counter[str]:
         return Counter(self.counters)
