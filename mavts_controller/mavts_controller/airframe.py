@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .so3 import hat
+from .state import frozen_array
 
 FloatArray = NDArray[np.float64]
 
@@ -41,16 +42,6 @@ def _positive(name: str, value: float) -> float:
     if not math.isfinite(v) or v <= 0.0:
         raise ValueError(f"{name} must be finite and > 0, got {value}")
     return v
-
-
-def _readonly(arr: Any, shape: tuple[int, ...] | None = None, name: str = "array") -> FloatArray:
-    a = np.array(arr, dtype=float)
-    if shape is not None and a.shape != shape:
-        raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be finite, got {a.tolist()}")
-    a.setflags(write=False)
-    return a
 
 
 def _check_inertia(name: str, J: FloatArray) -> None:
@@ -80,7 +71,7 @@ class VehicleParams:
 
     def __post_init__(self) -> None:
         _positive("vehicle.mass_kg", self.mass_kg)
-        object.__setattr__(self, "inertia_kg_m2", _readonly(self.inertia_kg_m2, (3, 3), "vehicle.inertia_kg_m2"))
+        object.__setattr__(self, "inertia_kg_m2", frozen_array(self.inertia_kg_m2, (3, 3), "vehicle.inertia_kg_m2"))
         _check_inertia("vehicle.inertia_kg_m2", self.inertia_kg_m2)
         _positive("vehicle.max_thrust_N", self.max_thrust_N)
         if self.thrust_weight_ratio <= 1.0:
@@ -116,7 +107,7 @@ class LoadParams:
         _positive("load.mass_kg", self.mass_kg)
         if self.shape != "box":
             raise ValueError(f"load.shape must be 'box', got {self.shape!r}")
-        dims = _readonly(self.dimensions_m, (3,), "load.dimensions_m")
+        dims = frozen_array(self.dimensions_m, (3,), "load.dimensions_m")
         for k, d in zip("abc", dims):
             _positive(f"load.dimensions_m[{k}]", d)
         object.__setattr__(self, "dimensions_m", dims)

@@ -21,9 +21,10 @@ ROTATION_TOLERANCE = 1e-3
 LOAD_REFERENCE_MODES = ("idle", "take_off", "flight", "hold", "landing")
 
 
-def _frozen_array(value: ArrayLike, shape: tuple[int, ...], name: str) -> FloatArray:
+def frozen_array(value: ArrayLike, shape: tuple[int, ...] | None = None, name: str = "array") -> FloatArray:
+    """A read-only float64 copy of ``value``; ValueError naming ``name`` if its shape is not ``shape`` or it is not finite."""
     arr = np.array(value, dtype=float)
-    if arr.shape != shape:
+    if shape is not None and arr.shape != shape:
         raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite, got {arr.tolist()}")
@@ -32,7 +33,7 @@ def _frozen_array(value: ArrayLike, shape: tuple[int, ...], name: str) -> FloatA
 
 
 def _frozen_rotation(value: ArrayLike, name: str) -> FloatArray:
-    R = _frozen_array(value, (3, 3), name)
+    R = frozen_array(value, (3, 3), name)
     err = float(np.max(np.abs(R.T @ R - np.eye(3))))
     if err > ROTATION_TOLERANCE or np.linalg.det(R) <= 0.0:
         raise ValueError(
@@ -60,13 +61,13 @@ class LoadState:
     angular_velocity_rad_s: FloatArray
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "position_m", _frozen_array(self.position_m, (3,), "position_m"))
+        object.__setattr__(self, "position_m", frozen_array(self.position_m, (3,), "position_m"))
         object.__setattr__(self, "rotation", _frozen_rotation(self.rotation, "rotation"))
-        object.__setattr__(self, "velocity_m_s", _frozen_array(self.velocity_m_s, (3,), "velocity_m_s"))
+        object.__setattr__(self, "velocity_m_s", frozen_array(self.velocity_m_s, (3,), "velocity_m_s"))
         object.__setattr__(
             self,
             "angular_velocity_rad_s",
-            _frozen_array(self.angular_velocity_rad_s, (3,), "angular_velocity_rad_s"),
+            frozen_array(self.angular_velocity_rad_s, (3,), "angular_velocity_rad_s"),
         )
 
 
@@ -90,7 +91,7 @@ class VehicleState:
         object.__setattr__(
             self,
             "angular_velocity_rad_s",
-            _frozen_array(self.angular_velocity_rad_s, (3,), "angular_velocity_rad_s"),
+            frozen_array(self.angular_velocity_rad_s, (3,), "angular_velocity_rad_s"),
         )
         thrust = float(self.thrust_N)
         if not np.isfinite(thrust) or thrust < 0.0:
@@ -114,7 +115,7 @@ class LoadReference:
     mode: str = "flight"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "position_m", _frozen_array(self.position_m, (3,), "position_m"))
+        object.__setattr__(self, "position_m", frozen_array(self.position_m, (3,), "position_m"))
         object.__setattr__(self, "rotation", _frozen_rotation(self.rotation, "rotation"))
         if self.mode not in LOAD_REFERENCE_MODES:
             raise ValueError(f"mode must be one of {LOAD_REFERENCE_MODES}, got {self.mode!r}")
@@ -148,12 +149,12 @@ class VehicleCommand:
     def __post_init__(self) -> None:
         object.__setattr__(self, "rotation_cmd", _frozen_rotation(self.rotation_cmd, "rotation_cmd"))
         object.__setattr__(
-            self, "body_rate_cmd_rad_s", _frozen_array(self.body_rate_cmd_rad_s, (3,), "body_rate_cmd_rad_s")
+            self, "body_rate_cmd_rad_s", frozen_array(self.body_rate_cmd_rad_s, (3,), "body_rate_cmd_rad_s")
         )
         object.__setattr__(
             self,
             "angular_accel_cmd_rad_s2",
-            _frozen_array(self.angular_accel_cmd_rad_s2, (3,), "angular_accel_cmd_rad_s2"),
+            frozen_array(self.angular_accel_cmd_rad_s2, (3,), "angular_accel_cmd_rad_s2"),
         )
         thrust = float(self.thrust_N)
         if not np.isfinite(thrust) or thrust < 0.0:
