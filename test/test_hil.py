@@ -250,7 +250,8 @@ def test_standin_flight_writes_every_result(ros_env: dict[str, str], tmp_path: P
     assert metrics["latency_ms"]["samples"] > 50 and metrics["latency_ms"]["median"] > 0.0
     assert metrics["setpoints"]["rate_hz"] > 20.0
     assert set(metrics["processes"]) == {"recorder", "plant", "swarmlink_hil", "controller", "decision", "operator"}
-    assert all(p["exit_code"] == 0 for p in metrics["processes"].values()), metrics["processes"]
+    failed = {name: p["exit_code"] for name, p in metrics["processes"].items() if p["exit_code"] != 0}
+    assert not failed, (failed, {name: (out / "logs" / f"{name}.log").read_text()[-2000:] for name in failed})
     for figure in ("hil_path.png", "hil_position.png", "hil_tilt.png", "hil_joint.png", "hil_thrust.png",
                    "hil_solve_time.png", "hil_link.png"):
         assert (out / figure).stat().st_size > 1000

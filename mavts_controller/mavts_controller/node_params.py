@@ -14,6 +14,7 @@ from typing import Any, Callable, Sequence
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -104,6 +105,28 @@ def parameter_table_markdown(specs: Sequence[ParamSpec]) -> str:
     return "\n".join(rows)
 
 
+def spin_until_stopped(spin: Callable[[], Any], logger: Any, context: Context | None = None) -> bool:
+    """Run ``spin``; True when it ended because the process was told to stop.
+
+    rclpy's signal handler shuts the context down on SIGINT/SIGTERM from its
+    own thread, while the main thread may be inside a callback: that
+    callback's next ``publish`` then raises ``RCLError: publisher's context
+    is invalid``. Such an error after the context is gone is the stop itself,
+    not a fault, so the process still exits 0. An error while the context is
+    alive is a real fault and propagates (exit 1).
+    """
+    try:
+        spin()
+        return False
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return True
+    except Exception as error:  # noqa: BLE001 - re-raised unless the context is already shut down
+        if rclpy.ok(context=context):
+            raise
+        logger.info(f"stopped during a callback ({type(error).__name__}: {error})")
+        return True
+
+
 def run_nodes(node_factories: Sequence[Callable[[], Node]], name: str, args: list[str] | None = None) -> int:
     """The ``main`` of every MAVTS executable: build the nodes, spin them in one executor.
 
@@ -125,9 +148,7 @@ def run_nodes(node_factories: Sequence[Callable[[], Node]], name: str, args: lis
     for node in nodes:
         executor.add_node(node)
     try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        spin_until_stopped(executor.spin, nodes[0].get_logger())
     finally:
         for node in nodes:
             node.destroy_node()

@@ -27,14 +27,13 @@ import time
 import numpy as np
 import rclpy
 from geometry_msgs.msg import PoseStamped
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from std_msgs.msg import String
 
 from mavts_controller.node_params import (COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS, OPERATOR_QOS, ParameterError,
-                                          ParamSpec, declare_parameters)
+                                          ParamSpec, declare_parameters, spin_until_stopped)
 from mavts_controller.so3 import exp_so3, log_so3, quaternion_from_rotation, rotation_from_quaternion
 from mavts_msgs.msg import ControllerStatus, FlightMode, LinkHealthArray, LoadReference, LoadState
 from mavts_msgs.srv import SetMode
@@ -307,10 +306,9 @@ def main(args: list[str] | None = None) -> int:
         return EXIT_BAD_PARAMETER
     code = EXIT_STEP_FAILED
     try:
-        rclpy.spin_until_future_complete(node, node.done)
+        if spin_until_stopped(lambda: rclpy.spin_until_future_complete(node, node.done), node.get_logger()):
+            node.get_logger().warning("interrupted before the script finished")
         code = node.exit_code if node.done.done() else EXIT_STEP_FAILED
-    except (KeyboardInterrupt, ExternalShutdownException):
-        node.get_logger().warning("interrupted before the script finished")
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

@@ -28,11 +28,10 @@ from pathlib import Path
 
 import rclpy
 from mcap.writer import CompressionType, Writer
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from mavts_controller.node_params import ParameterError, ParamSpec, declare_parameters
+from mavts_controller.node_params import ParameterError, ParamSpec, declare_parameters, spin_until_stopped
 
 DEFINITION_SEPARATOR = "=" * 80
 PRIMITIVE_TYPES = frozenset({"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16",
@@ -248,9 +247,7 @@ def main(args: list[str] | None = None) -> int:
         rclpy.try_shutdown()
         return 2
     try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        spin_until_stopped(lambda: rclpy.spin(node), node.get_logger())
     finally:
         node.finish()
         node.destroy_node()

@@ -22,10 +22,9 @@ import time
 
 import numpy as np
 import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
-from mavts_controller.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS
+from mavts_controller.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS, spin_until_stopped
 from mavts_controller.so3 import exp_so3, log_so3, quaternion_from_rotation
 from mavts_msgs.msg import (ControllerStatus, LinkHealth, LinkHealthArray, LoadReference, LoadState,
                             NominalTrajectory, VehicleSetpoint, VehicleSetpointArray, VehicleTelemetry,
@@ -177,9 +176,7 @@ def main() -> int:
     rclpy.init(args=sys.argv[2:])
     node = StandIn(role)
     try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        spin_until_stopped(lambda: rclpy.spin(node), node.get_logger())
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

@@ -7,8 +7,8 @@ from __future__ import annotations
 import sys
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
 
+from mavts_controller.node_params import spin_until_stopped
 from mavts_msgs.msg import VehicleSetpoint, VehicleSetpointArray
 
 
@@ -48,8 +48,8 @@ def main() -> None:
 
     node.create_timer(period_s, publish)
     try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException, SystemExit):
+        spin_until_stopped(lambda: rclpy.spin(node), node.get_logger())
+    except SystemExit:  # sent its count
         pass
     finally:
         node.destroy_node()
