@@ -262,9 +262,8 @@ class TubeMpcController:
         # no re-projection here: the knots are on SO(3) (projected when the plan
         # is made) and RK4 over < δt leaves them off by < 1e-7
         p, R, v, w = nm.unpack_state(x)
-        xdot = nm.dynamics_numpy(x, u, self.nominal_model.m_t_kg,
-                                 self.nominal_model.M_t_kg_m2, self.nominal_model.gravity_m_s2,
-                                 self._M_inv)
+        # only the ω rows of (21) are needed here
+        w_dot = nm.angular_accel_numpy(w, u[nm.TORQUE], self.nominal_model.M_t_kg_m2, self._M_inv)
         return NominalPoint(position_m=p, rotation=R, velocity_m_s=v, angular_velocity_rad_s=w,
                             force_N=u[nm.FORCE].copy(), torque_Nm=u[nm.TORQUE].copy(),
-                            angular_accel_rad_s2=xdot[nm.OMEGA])
+                            angular_accel_rad_s2=w_dot)

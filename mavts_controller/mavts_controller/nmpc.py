@@ -30,7 +30,7 @@ import numpy as np
 
 from mavts_controller import nmpc_model as nm
 from mavts_controller import nmpc_problem as npb
-from mavts_controller.nmpc_solver import BackendResult, GaussNewtonSqp, IpoptSolver
+from mavts_controller.nmpc_solver import BackendResult, BufferedCall, GaussNewtonSqp, IpoptSolver
 from mavts_controller.nmpc_terminal import saturate_wrench, terminal_wrench, terminal_values
 from mavts_controller.nmpc_types import (MpcConfig, MpcConstraints, MpcSolution, MpcWeights,
                                          NominalModel)
@@ -100,6 +100,7 @@ class NominalMpc:
         self.build_seconds = time.perf_counter() - start
         self._step = nm.discrete_function(model.m_t_kg, model.M_t_kg_m2, model.gravity_m_s2,
                                           self.config.sample_s)
+        self._step_call = BufferedCall(self._step)
         self.solver_hook: Callable[[BackendResult], BackendResult] | None = None
         self._plan: np.ndarray | None = None
         self._failures_in_row = 0
@@ -204,8 +205,9 @@ class NominalMpc:
             u = u_given[k] if u_given is not None and k < len(u_given) else \
                 self.terminal_input(xs[-1], p_d, R_d)
             us.append(u)
-            # CasADi's RK4 (same expression as the transcription): 5x faster than numpy here
-            xs.append(np.ravel(self._step(xs[-1], u).full()))
+            # CasADi's RK4 (same expression as the transcription): 5x faster than numpy here,
+            # and called through its buffer (no DM conversions)
+            xs.append(self._step_call(xs[-1], u))
         return np.array(xs), np.array(us)
 
     def _pack(self, xs: np.ndarray, us: np.ndarray, slacks: np.ndarray | None) -> np.ndarray:

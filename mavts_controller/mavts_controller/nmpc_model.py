@@ -142,9 +142,10 @@ def unpack_state(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    # explicit formula: np.cross costs ~10x more for 3-vectors (hot path at 100 Hz)
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
-                     a[0] * b[1] - a[1] * b[0]])
+    # explicit formula on Python floats: np.cross costs ~10x more for 3-vectors (hot path at 100 Hz)
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 def dynamics_numpy(x: np.ndarray, u: np.ndarray, m_t_kg: float, M_t_kg_m2: np.ndarray,
@@ -155,17 +156,23 @@ def dynamics_numpy(x: np.ndarray, u: np.ndarray, m_t_kg: float, M_t_kg_m2: np.nd
     """
     x = np.asarray(x, dtype=float)
     R = x[ROT].reshape(3, 3)
-    v = x[VEL]
-    w = x[OMEGA]
-    M = M_t_kg_m2
-    M_inv = np.linalg.inv(M) if M_t_inv is None else M_t_inv
-    F = u[FORCE]
-    tau = u[TORQUE]
-    w_hat = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-    v_dot = R @ F / m_t_kg
-    v_dot[2] += gravity_m_s2
-    w_dot = M_inv @ (tau - _cross(w, M @ w))
-    return np.concatenate([v, (R @ w_hat).reshape(9), v_dot, w_dot])
+    # hat(w) from Python floats: the same entries, without indexing numpy scalars (5 calls per tick)
+    w0, w1, w2 = x[OMEGA].tolist()
+    w_hat = np.array([[0.0, -w2, w1], [w2, 0.0, -w0], [-w1, w0, 0.0]])
+    xdot = np.empty(STATE_DIM)
+    xdot[POS] = x[VEL]
+    xdot[ROT] = (R @ w_hat).reshape(9)
+    xdot[VEL] = R @ u[FORCE] / m_t_kg
+    xdot[VEL.stop - 1] += gravity_m_s2
+    xdot[OMEGA] = angular_accel_numpy(x[OMEGA], u[TORQUE], M_t_kg_m2, M_t_inv)
+    return xdot
+
+
+def angular_accel_numpy(w: np.ndarray, tau: np.ndarray, M_t_kg_m2: np.ndarray,
+                        M_t_inv: np.ndarray | None = None) -> np.ndarray:
+    """ω̇ = M_t⁻¹(τ − ω × M_t ω) of (21) in numpy [rad/s²; {F_l}] (the ω rows of :func:`dynamics_numpy`)."""
+    M_inv = np.linalg.inv(M_t_kg_m2) if M_t_inv is None else M_t_inv
+    return M_inv @ (tau - _cross(w, M_t_kg_m2 @ w))
 
 
 def rk4_numpy(x: np.ndarray, u: np.ndarray, dt_s: float, m_t_kg: float,

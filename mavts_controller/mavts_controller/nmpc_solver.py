@@ -65,6 +65,39 @@ class BackendResult:
     cost: float
 
 
+class BufferedCall:
+    """Calls a CasADi Function through its FunctionBuffer on fixed numpy arrays (dense inputs and outputs).
+
+    ``function(x, ...)`` from Python converts every argument to a DM and each result
+    back, which costs more than the compiled code itself for small Functions called
+    every tick (the plant's control period: ~90 us of conversions on ~30 us of work);
+    the buffer evaluates on the arrays' memory in place and gives the same numbers.
+    """
+
+    def __init__(self, function: ca.Function) -> None:
+        self.inputs = [np.zeros(function.nnz_in(i)) for i in range(function.n_in())]
+        self.outputs = [np.zeros(function.nnz_out(i)) for i in range(function.n_out())]
+        self._buffer, self._evaluate = function.buffer()
+        for i, arr in enumerate(self.inputs):
+            self._buffer.set_arg(i, memoryview(arr))
+        for i, arr in enumerate(self.outputs):
+            self._buffer.set_res(i, memoryview(arr))
+
+    def __call__(self, *args: np.ndarray) -> "np.ndarray | tuple[np.ndarray, ...]":
+        """The output for ``args`` (flat nonzeros), as a new array; a tuple of them for several outputs."""
+        if len(args) != len(self.inputs):
+            raise ValueError(f"{len(args)} arguments, the Function takes {len(self.inputs)}")
+        for i, (arr, value) in enumerate(zip(self.inputs, args)):
+            flat = np.ravel(value)
+            if flat.size != arr.size:  # no silent broadcasting: CasADi rejected this too
+                raise ValueError(f"argument {i} has {flat.size} entries, expected {arr.size}")
+            arr[:] = flat
+        self._evaluate()
+        if len(self.outputs) == 1:
+            return self.outputs[0].copy()
+        return tuple(out.copy() for out in self.outputs)
+
+
 class GaussNewtonSqp:
     """Gauss-Newton SQP with HPIPM (see module docstring).
 

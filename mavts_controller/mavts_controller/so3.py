@@ -12,6 +12,8 @@ exact to machine precision at and near the identity and up to pi.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -96,9 +98,13 @@ def log_so3(R: ArrayLike) -> FloatArray:
     from the (small but exact) skew part so the result is continuous.
     """
     m = _as_mat3(R, "R")
-    w = vee(m)
-    sin_t = float(np.linalg.norm(w))
-    cos_t = 0.5 * (float(np.trace(m)) - 1.0)
+    # Scalar arithmetic on Python floats: the same IEEE operations as vee and np.trace,
+    # without numpy's per-call dispatch (this runs per vehicle per tick). np.arctan2 stays:
+    # numpy's own atan2 differs from libm's (math.atan2) in the last bit.
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = m.tolist()
+    w = 0.5 * np.array([r21 - r12, r02 - r20, r10 - r01])
+    sin_t = math.sqrt(float(w.dot(w)))  # = np.linalg.norm(w): it also takes the root of w.w
+    cos_t = 0.5 * ((r00 + r11 + r22) - 1.0)
     theta = float(np.arctan2(sin_t, cos_t))
     if theta < _SMALL_ANGLE_RAD:
         return (1.0 + theta * theta / 6.0) * w

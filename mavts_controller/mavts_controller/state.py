@@ -21,26 +21,55 @@ ROTATION_TOLERANCE = 1e-3
 LOAD_REFERENCE_MODES = ("idle", "take_off", "flight", "hold", "landing")
 
 
+_IDENTITY3 = np.eye(3)
+_IDENTITY3.setflags(write=False)
+
+
 def frozen_array(value: ArrayLike, shape: tuple[int, ...] | None = None, name: str = "array") -> FloatArray:
     """A read-only float64 copy of ``value``; ValueError naming ``name`` if its shape is not ``shape`` or it is not finite."""
     arr = np.array(value, dtype=float)
     if shape is not None and arr.shape != shape:
         raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    # the ndarray method: np.all's dispatch costs more than the test on 3-9 numbers (hot path, 100 Hz)
+    if not np.isfinite(arr).all():
         raise ValueError(f"{name} must be finite, got {arr.tolist()}")
     arr.setflags(write=False)
     return arr
 
 
+def _det3(a: float, b: float, c: float, d: float, e: float, f: float, g: float, h: float, i: float) -> float:
+    """Determinant of the 3x3 matrix with rows (a, b, c), (d, e, f), (g, h, i) (np.linalg.det: ~7 us a call)."""
+    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+
+
+def _check_rotations(R: FloatArray, name: str) -> None:
+    """ValueError naming ``name`` unless every (..., 3, 3) block of ``R`` is a rotation within ROTATION_TOLERANCE."""
+    if R.ndim == 2:  # one matrix: the 2-D product is cheaper than the stacked one
+        errors = [float(np.abs(R.T @ R - _IDENTITY3).max())]
+    else:
+        blocks = R.reshape(-1, 3, 3)
+        errors = np.abs(np.matmul(np.transpose(blocks, (0, 2, 1)), blocks) - _IDENTITY3).max(axis=(1, 2)).tolist()
+    # one conversion to Python floats for all blocks: the determinants are scalar arithmetic
+    for err, entries in zip(errors, R.reshape(-1, 9).tolist()):
+        det = _det3(*entries)
+        if err > ROTATION_TOLERANCE or det <= 0.0:
+            raise ValueError(
+                f"{name} must be a rotation matrix: max|R^T R - I| = {err:.3g} "
+                f"(bound {ROTATION_TOLERANCE}), det = {det:.6g} (bound > 0)"
+            )
+
+
 def _frozen_rotation(value: ArrayLike, name: str) -> FloatArray:
     R = frozen_array(value, (3, 3), name)
-    err = float(np.max(np.abs(R.T @ R - np.eye(3))))
-    if err > ROTATION_TOLERANCE or np.linalg.det(R) <= 0.0:
-        raise ValueError(
-            f"{name} must be a rotation matrix: max|R^T R - I| = {err:.3g} "
-            f"(bound {ROTATION_TOLERANCE}), det = {np.linalg.det(R):.6g} (bound > 0)"
-        )
+    _check_rotations(R, name)
     return R
+
+
+def _checked_thrust(value: float) -> float:
+    thrust = float(value)
+    if not np.isfinite(thrust) or thrust < 0.0:
+        raise ValueError(f"thrust_N must be finite and >= 0, got {thrust}")
+    return thrust
 
 
 @dataclass(frozen=True)
@@ -93,10 +122,33 @@ class VehicleState:
             "angular_velocity_rad_s",
             frozen_array(self.angular_velocity_rad_s, (3,), "angular_velocity_rad_s"),
         )
-        thrust = float(self.thrust_N)
-        if not np.isfinite(thrust) or thrust < 0.0:
-            raise ValueError(f"thrust_N must be finite and >= 0, got {thrust}")
-        object.__setattr__(self, "thrust_N", thrust)
+        object.__setattr__(self, "thrust_N", _checked_thrust(self.thrust_N))
+
+    @classmethod
+    def batch(cls, rotations: ArrayLike, angular_velocities_rad_s: ArrayLike,
+              thrusts_N: ArrayLike) -> list["VehicleState"]:
+        """One VehicleState per row of ``rotations`` (n, 3, 3), ``angular_velocities_rad_s`` (n, 3), ``thrusts_N`` (n,).
+
+        Same checks and messages as the constructor, run once on the stacked arrays
+        (the plant hands over every vehicle each tick; per-object checks cost ~25 us a vehicle).
+        """
+        R = frozen_array(rotations, None, "rotation")
+        n = R.shape[0] if R.ndim == 3 else -1
+        if R.shape != (n, 3, 3):
+            raise ValueError(f"rotation must have shape (n, 3, 3), got {R.shape}")
+        _check_rotations(R, "rotation")
+        w = frozen_array(angular_velocities_rad_s, (n, 3), "angular_velocity_rad_s")
+        T = np.asarray(thrusts_N, dtype=float)
+        if T.shape != (n,):
+            raise ValueError(f"thrust_N must have shape ({n},), got {T.shape}")
+        states = []
+        for R_i, w_i, T_i in zip(R, w, T.tolist()):
+            state = object.__new__(cls)
+            object.__setattr__(state, "rotation", R_i)  # read-only views of the checked copies
+            object.__setattr__(state, "angular_velocity_rad_s", w_i)
+            object.__setattr__(state, "thrust_N", _checked_thrust(T_i))
+            states.append(state)
+        return states
 
 
 @dataclass(frozen=True)
@@ -156,10 +208,7 @@ class VehicleCommand:
             "angular_accel_cmd_rad_s2",
             frozen_array(self.angular_accel_cmd_rad_s2, (3,), "angular_accel_cmd_rad_s2"),
         )
-        thrust = float(self.thrust_N)
-        if not np.isfinite(thrust) or thrust < 0.0:
-            raise ValueError(f"thrust_N must be finite and >= 0, got {thrust}")
-        object.__setattr__(self, "thrust_N", thrust)
+        object.__setattr__(self, "thrust_N", _checked_thrust(self.thrust_N))
 
     @classmethod
     def trusted(

@@ -64,6 +64,13 @@ class DisturbanceSample:
         return np.concatenate([self.load_accel_m_s2, self.load_ang_accel_rad_s2,
                                self.vehicle_ang_accel_rad_s2.reshape(-1), self.vehicle_accel_m_s2.reshape(-1)])
 
+    @staticmethod
+    def from_vector(vector: np.ndarray, n: int) -> "DisturbanceSample":
+        """Inverse of :meth:`as_vector` for ``n`` vehicles (the fields are views of ``vector``)."""
+        return DisturbanceSample(load_accel_m_s2=vector[0:3], load_ang_accel_rad_s2=vector[3:6],
+                                 vehicle_ang_accel_rad_s2=vector[6:6 + 3 * n].reshape(n, 3),
+                                 vehicle_accel_m_s2=vector[6 + 3 * n:6 + 6 * n].reshape(n, 3))
+
 
 def disturbance_vector_size(n: int) -> int:
     return 6 + 6 * n
@@ -79,17 +86,19 @@ class DisturbanceGenerator:
         self.n = n_vehicles
         self.seed = int(seed)
         self._rng = np.random.default_rng(self.seed)
+        b, n = bounds, n_vehicles
+        # bound of each entry of the flat layout of DisturbanceSample.as_vector
+        self._scale = np.concatenate([np.full(3, b.load_m_s2), np.full(3, b.load_rad_s2),
+                                      np.full(3 * n, b.vehicle_rad_s2), np.full(3 * n, b.vehicle_m_s2)])
         self._next_draw_s = -np.inf
         self._current: DisturbanceSample | None = None
 
     def draw(self) -> DisturbanceSample:
         """A fresh independent draw."""
-        b, n, u = self.bounds, self.n, self._rng.uniform
-        return DisturbanceSample(
-            load_accel_m_s2=u(-1.0, 1.0, 3) * b.load_m_s2,
-            load_ang_accel_rad_s2=u(-1.0, 1.0, 3) * b.load_rad_s2,
-            vehicle_ang_accel_rad_s2=u(-1.0, 1.0, (n, 3)) * b.vehicle_rad_s2,
-            vehicle_accel_m_s2=u(-1.0, 1.0, (n, 3)) * b.vehicle_m_s2)
+        # One call for all channels: the generator fills it from the same stream in the same
+        # order as one call per channel (load, load rot, vehicles rot, vehicles trans) would.
+        draws = self._rng.uniform(-1.0, 1.0, disturbance_vector_size(self.n)) * self._scale
+        return DisturbanceSample.from_vector(draws, self.n)
 
     def at(self, t_s: float) -> DisturbanceSample:
         """The draw in force at time ``t_s`` (times must not decrease)."""

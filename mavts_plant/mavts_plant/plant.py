@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from mavts_controller.nmpc_solver import BufferedCall
 from mavts_plant.actuator import ActuatorParams, discretise
 from mavts_plant.disturbance import DisturbanceBounds, DisturbanceSample, disturbance_vector_size
 from mavts_plant.flight_controller import (FlightControllerParams, attitude_torque_sx, mix_to_rotor_speed,
@@ -164,6 +165,7 @@ class Plant:
                 # No compiler or a failed build: the SX virtual machine gives the same numbers, slower.
                 self.compiled = False
         self._function = function
+        self._call = BufferedCall(function)
         self._core_fcs: list | None = None
 
     # ----------------------------------------------------------------- building
@@ -210,7 +212,27 @@ class Plant:
         return ca.vertcat(pack_rigid_body(st), omega_r, *hist, b_hat)
 
     def _build_control_period_function(self) -> ca.Function:
-        """``(x, cmd (16n), dist) -> x_next`` over one control period with the compiled FC law."""
+        """``(x, cmd (16n), dist, act) -> x_next`` over one control period with the compiled FC law.
+
+        The period calls one FC-tick Function ``fc_ticks_per_control`` times instead of
+        unrolling the ticks: the same operations in the same order (so the same numbers),
+        but a fifth of the machine code, which then stays in the cache between control
+        periods (the unrolled library was 1.3 MB, evicted by the controller every tick).
+        """
+        n, cfg = self.n, self.config
+        tick = self._build_fc_tick_function()
+        x = ca.MX.sym("x", self.layout.size)
+        cmd = ca.MX.sym("cmd", COMMAND_SIZE * n)
+        dist = ca.MX.sym("dist", disturbance_vector_size(n))
+        act = ca.MX.sym("act", 3)
+        x_next = x
+        for _tick in range(cfg.fc_ticks_per_control):
+            x_next = tick(x_next, cmd, dist, act)
+        return ca.Function("mavts_plant_period", [x, cmd, dist, act], [x_next], ["x", "cmd", "dist", "act"],
+                           ["x_next"])
+
+    def _build_fc_tick_function(self) -> ca.Function:
+        """``(x, cmd (16n), dist, act) -> x_next`` over one FC period: FC law, mixer, then the plant steps."""
         n, cfg = self.n, self.config
         x = ca.SX.sym("x", self.layout.size)
         cmd = ca.SX.sym("cmd", COMMAND_SIZE * n)
@@ -219,25 +241,23 @@ class Plant:
         st, omega_r, hist, b_hat = self._unpack(x)
         dt_fc = cfg.fc_steps * self.h_s
         inertia = self.model.rigid_body.vehicle_inertia_kg_m2
-        for _tick in range(cfg.fc_ticks_per_control):
-            speeds_cmd, b_next = [], []
-            for i in range(n):
-                c = cmd[COMMAND_SIZE * i: COMMAND_SIZE * (i + 1)]
-                torque, b_dot = attitude_torque_sx(st.R[i], st.w_rad_s[i], mat_from_row_major(c[0:9]), c[9:12],
-                                                   c[12:15], b_hat[i], inertia, self.model.attitude_gains)
-                speeds_cmd.append(mix_to_rotor_speed_sx(c[15], torque, cfg.rotor))
-                # Euler step kept >= 0, as the core class does (the clip removes discretisation
-                # overshoot), and projected onto the bound b_hat_max (D5b).
-                b_new = ca.fmax(0.0, b_hat[i] + dt_fc * b_dot)
-                if cfg.fc.b_hat_max_rad_s2 is not None:
-                    b_new = ca.fmin(b_new, cfg.fc.b_hat_max_rad_s2)
-                b_next.append(b_new)
-            u_k = ca.vertcat(*speeds_cmd)
-            b_hat = ca.vertcat(*b_next)
-            for _sub in range(cfg.fc_steps):
-                st, omega_r, hist = self._plant_substep(st, omega_r, hist, u_k, dist, act)
-        x_next = self._pack(st, omega_r, hist, b_hat)
-        return ca.Function("mavts_plant_period", [x, cmd, dist, act], [x_next], ["x", "cmd", "dist", "act"],
+        speeds_cmd, b_next = [], []
+        for i in range(n):
+            c = cmd[COMMAND_SIZE * i: COMMAND_SIZE * (i + 1)]
+            torque, b_dot = attitude_torque_sx(st.R[i], st.w_rad_s[i], mat_from_row_major(c[0:9]), c[9:12],
+                                               c[12:15], b_hat[i], inertia, self.model.attitude_gains)
+            speeds_cmd.append(mix_to_rotor_speed_sx(c[15], torque, cfg.rotor))
+            # Euler step kept >= 0, as the core class does (the clip removes discretisation
+            # overshoot), and projected onto the bound b_hat_max (D5b).
+            b_new = ca.fmax(0.0, b_hat[i] + dt_fc * b_dot)
+            if cfg.fc.b_hat_max_rad_s2 is not None:
+                b_new = ca.fmin(b_new, cfg.fc.b_hat_max_rad_s2)
+            b_next.append(b_new)
+        u_k = ca.vertcat(*speeds_cmd)
+        for _sub in range(cfg.fc_steps):
+            st, omega_r, hist = self._plant_substep(st, omega_r, hist, u_k, dist, act)
+        x_next = self._pack(st, omega_r, hist, ca.vertcat(*b_next))
+        return ca.Function("mavts_plant_fc_tick", [x, cmd, dist, act], [x_next], ["x", "cmd", "dist", "act"],
                            ["x_next"])
 
     def _build_fc_period_function(self) -> ca.Function:
@@ -293,7 +313,7 @@ class Plant:
         """Advance one control period with commands held; see :func:`commands_to_vector`."""
         dist = disturbance.as_vector()
         if self.config.fc.law == "compiled":
-            self._x = np.asarray(self._function(self._x, commands_vector, dist, self._act)).reshape(-1)
+            self._x = self._call(self._x, commands_vector, dist, self._act)
         else:
             self._advance_core(commands_vector, dist)
         self.t_s += self.config.control_period_s
@@ -315,12 +335,16 @@ class Plant:
                     self._core_fcs[i].b_a_hat = min(self._core_fcs[i].b_a_hat, self.config.fc.b_hat_max_rad_s2)
                 speeds.append(mix_to_rotor_speed(cmds[i].thrust_N, torque, self.config.rotor))
             u = np.concatenate(speeds)
-            self._x = np.asarray(self._function(self._x, u, dist, self._act)).reshape(-1)
+            self._x = self._call(self._x, u, dist, self._act)
 
     # ----------------------------------------------------------------- reading
     @property
     def state_vector(self) -> np.ndarray:
         return self._x.copy()
+
+    def state_is_finite(self) -> bool:
+        """True when no entry of the state is NaN or infinite (no copy of the state)."""
+        return bool(np.isfinite(self._x).all())
 
     def set_rigid_body_vector(self, rigid_body: np.ndarray) -> None:
         """Overwrite the rigid-body part of the state (pack_rigid_body_numeric layout), e.g. for ground support."""
@@ -367,13 +391,14 @@ class Plant:
     def load_state(self):
         """The measured load state as a ``mavts_controller.state.LoadState`` (perfect sensing)."""
         from mavts_controller.state import LoadState
-        return LoadState(position_m=self.position_m(), rotation=self.rotation(), velocity_m_s=self.velocity_m_s(),
-                         angular_velocity_rad_s=self.angular_velocity_rad_s())
+        x = self._x  # views: LoadState stores read-only copies of its own
+        return LoadState(position_m=x[0:3], rotation=x[3:12].reshape(3, 3), velocity_m_s=x[12:15],
+                         angular_velocity_rad_s=x[15:18])
 
     def vehicle_states(self) -> list:
         from mavts_controller.state import VehicleState
-        R, w, T = self.vehicle_rotations(), self.vehicle_rates(), self.vehicle_thrusts_N()
-        return [VehicleState(rotation=R[i], angular_velocity_rad_s=w[i], thrust_N=float(T[i])) for i in range(self.n)]
+        blocks = self._x[18:18 + 12 * self.n].reshape(self.n, 12)  # views: batch copies them
+        return VehicleState.batch(blocks[:, :9].reshape(self.n, 3, 3), blocks[:, 9:12], self.vehicle_thrusts_N())
 
 
 def commands_to_vector(commands: list) -> np.ndarray:

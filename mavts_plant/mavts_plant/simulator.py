@@ -8,6 +8,7 @@ drawn from ``default_rng`` streams derived from the seed (:mod:`mavts_plant.dist
 """
 from __future__ import annotations
 
+import math
 import sys
 import time
 from dataclasses import dataclass, field
@@ -261,21 +262,19 @@ def simulate(airframe: Any, scenario: Scenario, settings: SimulationSettings, co
     k = 0
     for k in range(n_ticks + 1):
         t = k * settings.control_period_s
-        p = plant.position_m()
-        w0 = plant.angular_velocity_rad_s()
-        if not np.all(np.isfinite(plant.state_vector)):
+        if not plant.state_is_finite():
             diverged, reason = True, f"non-finite plant state at t = {t:.2f} s"
             break
-        if np.min(np.linalg.norm(start_goal - p, axis=1)) > DIVERGENCE_DISTANCE_M or \
-                np.linalg.norm(w0) > DIVERGENCE_RATE_RAD_S or plant.rotation()[2, 2] < DIVERGENCE_TILT_COS:
+        if _left_bounded_region(plant, start_goal):
             diverged, reason = True, f"state left the bounded region at t = {t:.2f} s"
             break
+        load_state = plant.load_state()
         try:
-            output = controller.step(plant.load_state(), plant.vehicle_states(), reference, t)
+            output = controller.step(load_state, plant.vehicle_states(), reference, t)
         except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
             diverged, reason = True, f"controller failed at t = {t:.2f} s: {exc}"
             break
-        _record(series, k, t, plant, output)
+        _record(series, k, t, plant, load_state, output)
         if tube is None:
             tube = getattr(output, "tube", None)
         rec = _mpc_record_of(output, t)
@@ -299,12 +298,21 @@ def simulate(airframe: Any, scenario: Scenario, settings: SimulationSettings, co
                                    "final_adaptive_estimates_rad_s2": plant.adaptive_estimates().tolist()})
 
 
-def _record(series: TimeSeries, k: int, t: float, plant: Plant, output: Any) -> None:
+def _left_bounded_region(plant: Plant, start_goal_m: np.ndarray) -> bool:
+    """The divergence test of the loop: COM far from both start and goal, load spinning or tilted past 60 deg."""
+    w0 = plant.angular_velocity_rad_s()
+    rate = math.sqrt(float(w0.dot(w0)))  # = np.linalg.norm(w0), without its dispatch
+    return bool(np.linalg.norm(start_goal_m - plant.position_m(), axis=1).min() > DIVERGENCE_DISTANCE_M
+                or rate > DIVERGENCE_RATE_RAD_S or plant.rotation()[2, 2] < DIVERGENCE_TILT_COS)
+
+
+def _record(series: TimeSeries, k: int, t: float, plant: Plant, load_state: Any, output: Any) -> None:
+    # the load's sample is the state the controller was given (the plant has not moved since)
     series.t_s[k] = t
-    series.position_m[k] = plant.position_m()
-    series.rotation[k] = plant.rotation()
-    series.velocity_m_s[k] = plant.velocity_m_s()
-    series.angular_velocity_rad_s[k] = plant.angular_velocity_rad_s()
+    series.position_m[k] = load_state.position_m
+    series.rotation[k] = load_state.rotation
+    series.velocity_m_s[k] = load_state.velocity_m_s
+    series.angular_velocity_rad_s[k] = load_state.angular_velocity_rad_s
     p_nom, R_nom = _nominal_of(output)
     if p_nom is not None:
         series.nominal_position_m[k] = p_nom
