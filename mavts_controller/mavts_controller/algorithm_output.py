@@ -24,6 +24,15 @@ if TYPE_CHECKING:  # pragma: no cover
     from mavts_controller.algorithm import NominalPlan, TubeMpcController
     from mavts_controller.tube import TubeRadii
 
+# The commanded body rate omega_d of (23) sent to the vehicles. False: zero.
+# True: the finite difference of successive commanded attitudes (one tick late).
+# Off because that difference mostly differentiates the feedback's answer to the
+# disturbance redrawn every 10 ms: on the paper scenario it made the vehicles'
+# attitude move faster than their commands (median z-axis rate 0.9 vs 0.6 rad/s)
+# and destabilised the loop from T_a = 0.061 s; without it the same seeds are
+# stable up to T_a = 0.07 s (mavts_plant/docs/study_results.md, section 0b).
+BODY_RATE_FEEDFORWARD = False
+
 
 @dataclass(frozen=True)
 class ControlDiagnostics:
@@ -103,8 +112,10 @@ class ControlOutput:
 
 
 def _norm(a: np.ndarray) -> float:
-    # math on a 3-vector: np.linalg.norm's dispatch costs ~3 µs a call (hot path)
-    return math.sqrt(float(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]))
+    # math on a 3-vector: np.linalg.norm's dispatch costs ~3 µs a call (hot path); the entries
+    # as Python floats (one tolist, not three numpy-scalar lookups), same sum in the same order
+    x, y, z = a.tolist()
+    return math.sqrt(x * x + y * y + z * z)
 
 
 def _yaw_of(R: np.ndarray) -> float:
@@ -119,13 +130,14 @@ def build_output(ctrl: "TubeMpcController", load_state: LoadState,
                  ) -> ControlOutput:
     """Allocate, command and measure margins (see module docstring).
 
-    ``previous`` = (time [s], commands) of the last call: the commanded body
-    rate is then the finite difference of the commanded attitudes.
+    ``previous`` = (time [s], commands) of the last call: with
+    ``BODY_RATE_FEEDFORWARD`` the commanded body rate is the finite difference
+    of the commanded attitudes (else zero).
     """
     del vehicle_states  # the allocation is open-loop in the vehicles' attitude ((45)-(46))
     alloc = allocate(F_0d, tau_0d, ctrl.model, ctrl.airframe)
     yaw = _yaw_of(load_state.rotation)
-    if previous is not None and t_s - previous[0] > 0.0:
+    if BODY_RATE_FEEDFORWARD and previous is not None and t_s - previous[0] > 0.0:
         commands = vehicle_commands(alloc, load_state.rotation, yaw, previous[1],
                                     t_s - previous[0])
     else:

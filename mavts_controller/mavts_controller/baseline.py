@@ -33,6 +33,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from .airframe import Airframe, build_system_model
+from .algorithm_output import BODY_RATE_FEEDFORWARD
 from .allocation import Allocator, vehicle_commands
 from .so3 import attitude_error
 from .state import LoadReference, LoadState, VehicleCommand, VehicleState
@@ -141,7 +142,7 @@ class BaselineController:
         alloc = self.allocator.allocate(F, tau)
         R0 = load_state.rotation
         yaw = math.atan2(R0[1, 0], R0[0, 0])
-        if prev is not None and t_s - prev[0] > 0.0:
+        if BODY_RATE_FEEDFORWARD and prev is not None and t_s - prev[0] > 0.0:  # same policy as Algorithm 1
             commands = vehicle_commands(alloc, R0, yaw, prev[1], t_s - prev[0])
         else:
             commands = vehicle_commands(alloc, R0, yaw)

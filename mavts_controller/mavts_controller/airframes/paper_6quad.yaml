@@ -81,4 +81,4 @@ mpc:                                    # NMPC engineer's section (docs/nmpc.md)
     sqp_iterations: 1                   # 1 = real-time iteration
     first_solve_iterations: 20
     qp_tolerance: 1.0e-4
-    tilt_margin: 0.01                   # nominal band = [a + 0.01, b - 0.01]: D3 of docs/nmpc.md
+    tilt_margin: 0.02                   # nominal band = [a + 0.02, b - 0.02] = [0.82, 0.83]: D3 of docs/nmpc.md
