@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -54,6 +54,33 @@ def state_vector(state: object) -> np.ndarray:
     if x.shape != (nm.STATE_DIM,):
         raise ValueError(f"nominal state must be a LoadState or shape ({nm.STATE_DIM},), got {x.shape}")
     return x.copy()
+
+
+@dataclass(frozen=True)
+class TiltEntry:
+    """How far a cold start lay outside the nominal tilt band, and when (D3b).
+
+    The paper's start (e3ᵀR0e3 = 0.8442) is inside its band [0.8, 0.85] but
+    outside the narrowed nominal band; imposing that band at once makes the
+    first plan a 0.2 s bang-bang tilt manoeuvre (±4.6 N·m) that the lagging
+    vehicles overshoot by 0.02 in e3ᵀR0e3, out of the paper's band. Widening
+    the band to contain the start and shrinking it linearly lets the nominal
+    enter it at a rate the vehicles can follow.
+    """
+
+    t0_s: float
+    below_lo: float  # lo − tilt at the start, >= 0
+    above_hi: float  # tilt − hi at the start, >= 0
+
+    @classmethod
+    def start(cls, tilt_cos: float, t_s: float, constraints: MpcConstraints) -> "TiltEntry | None":
+        below = max(0.0, constraints.tilt_cos_min - tilt_cos)
+        above = max(0.0, tilt_cos - constraints.tilt_cos_max)
+        return cls(float(t_s), below, above) if below > 0.0 or above > 0.0 else None
+
+    def band(self, lo: float, hi: float, t_s: float, entry_s: float) -> tuple[float, float]:
+        left = 0.0 if entry_s <= 0.0 else max(0.0, 1.0 - (t_s - self.t0_s) / entry_s)
+        return lo - self.below_lo * left, hi + self.above_hi * left
 
 
 class NominalMpc:
@@ -104,6 +131,7 @@ class NominalMpc:
         self.solver_hook: Callable[[BackendResult], BackendResult] | None = None
         self._plan: np.ndarray | None = None
         self._failures_in_row = 0
+        self._entry: TiltEntry | None = None
 
     # ------------------------------------------------------------------ set-up
     def _check_obstacle_count(self, constraints: MpcConstraints) -> None:
@@ -120,6 +148,7 @@ class NominalMpc:
         """Forget the previous plan (next solve is a cold start)."""
         self._plan = None
         self._failures_in_row = 0
+        self._entry = None
 
     # ----------------------------------------------------------- admissibility
     def check_admissible(self, state: object, name: str,
@@ -153,8 +182,24 @@ class NominalMpc:
                                  f"(radius + position tube)")
 
     # ---------------------------------------------------------------- helpers
-    def parameters(self, p_d: np.ndarray, R_d: np.ndarray, terminal_active: bool) -> np.ndarray:
-        """Parameter vector of the transcription for goal (p_d [m; {E}], R_d)."""
+    def tilt_band(self, t_s: float) -> tuple[float, float]:
+        """Tilt band imposed on the nominal at sample time ``t_s`` [s] (D3b of docs/nmpc.md).
+
+        The nominal band of the constraints, widened after a cold start from
+        outside it so that it contains the start, by an amount that shrinks
+        linearly to zero within ``config.tilt_entry_s``.
+        """
+        lo, hi = self.constraints.tilt_cos_min, self.constraints.tilt_cos_max
+        if self._entry is None:
+            return lo, hi
+        return self._entry.band(lo, hi, t_s, self.config.tilt_entry_s)
+
+    def parameters(self, p_d: np.ndarray, R_d: np.ndarray, terminal_active: bool,
+                   tilt_band: tuple[float, float] | None = None) -> np.ndarray:
+        """Parameter vector of the transcription for goal (p_d [m; {E}], R_d).
+
+        ``tilt_band`` (lo, hi) replaces the constraints' nominal band (see :meth:`tilt_band`).
+        """
         c, w = self.constraints, self.weights
         obstacles = []
         for j in range(self.layout.n_obstacles):
@@ -165,7 +210,8 @@ class NominalMpc:
                 obstacles += [*PARKED_OBSTACLE_CENTRE_M, PARKED_OBSTACLE_RADIUS_M]
         eps_r = c.eps_r if terminal_active else INACTIVE_TERMINAL_LEVEL
         eps_t_sq = c.eps_t ** 2 if terminal_active else INACTIVE_TERMINAL_LEVEL
-        bounds = {"tilt_lo": c.tilt_cos_min, "tilt_hi": c.tilt_cos_max,
+        tilt_lo, tilt_hi = tilt_band if tilt_band is not None else (c.tilt_cos_min, c.tilt_cos_max)
+        bounds = {"tilt_lo": tilt_lo, "tilt_hi": tilt_hi,
                   "omega_max_rad_s": c.omega_max_rad_s,
                   "F_h_center_x_N": c.force_h_centre_N[0], "F_h_center_y_N": c.force_h_centre_N[1],
                   "F_h_radius_N": c.force_h_radius_N, "tau_max_Nm": c.torque_max_Nm,
@@ -266,6 +312,8 @@ class NominalMpc:
         candidate = self._candidate(x0, p_d, R_d)
         cold = candidate is None
         if cold:
+            self._entry = TiltEntry.start(float(nm.rotation_of(x0)[2, 2]), t_s, self.constraints)
+        if cold:
             xs, us = self._rollout(x0, p_d, R_d, N)
             guess = self._pack(xs, us, None)
         else:
@@ -274,7 +322,7 @@ class NominalMpc:
         V_r, V_t = terminal_values(xs_guess[-1], p_d, R_d, self.weights)
         active = bool(V_r <= TERMINAL_ENTRY_MARGIN * self.constraints.eps_r
                       and V_t <= TERMINAL_ENTRY_MARGIN * self.constraints.eps_t ** 2)
-        p = self.parameters(p_d, R_d, active)
+        p = self.parameters(p_d, R_d, active, self.tilt_band(t_s))
         lbw, ubw = self._variable_bounds(x0)
         iterations = self.config.first_solve_iterations if cold else self.config.sqp_iterations
         start, start_cpu = time.perf_counter(), time.thread_time()

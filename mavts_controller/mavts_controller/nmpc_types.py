@@ -193,6 +193,9 @@ class MpcConfig:
     obstacle_slots : obstacles the problem is built for (unused slots are
         parked far away; more obstacles need a rebuild).
     ipopt_tolerance, ipopt_max_iterations : IPOPT settings.
+    tilt_entry_s : a cold start outside the nominal tilt band gets a band
+        widened to contain it, shrinking linearly to the nominal band within
+        this time [s] (0 = the nominal band at once; decision D3b of docs/nmpc.md).
     """
 
     horizon_steps: int = 7
@@ -209,6 +212,7 @@ class MpcConfig:
     obstacle_slots: int = 1
     ipopt_tolerance: float = 1e-6
     ipopt_max_iterations: int = 200
+    tilt_entry_s: float = 0.0
 
     def __post_init__(self) -> None:
         if not (isinstance(self.horizon_steps, int) and 1 <= self.horizon_steps <= 100):
@@ -226,6 +230,8 @@ class MpcConfig:
             _positive(name, getattr(self, name))
         if self.time_budget_s is not None and not float(self.time_budget_s) > 0.0:
             raise ValueError(f"time_budget_s must be > 0 or None, got {self.time_budget_s}")
+        if not (math.isfinite(float(self.tilt_entry_s)) and 0.0 <= float(self.tilt_entry_s) <= 10.0):
+            raise ValueError(f"tilt_entry_s must be in [0, 10] s, got {self.tilt_entry_s}")
         if not (isinstance(self.obstacle_slots, int) and 0 <= self.obstacle_slots <= 16):
             raise ValueError(f"obstacle_slots must be an int in [0, 16], got {self.obstacle_slots}")
 

@@ -53,7 +53,7 @@ gains:                                  # ours; Prop. 2 conditions checked in tu
   q12: 0.5
   q21: 0.1
   q22: 0.1
-  r1: 0.001
+  r1: 0.02                               # torque weight: smooth nominal tilt manoeuvres the lagging vehicles can follow (D3b)
   r2: 0.0001
 attitude_gains:                         # ours; inner loop (22)-(26)
   k_i1: 10.0
@@ -82,3 +82,4 @@ mpc:                                    # NMPC engineer's section (docs/nmpc.md)
     first_solve_iterations: 20
     qp_tolerance: 1.0e-4
     tilt_margin: 0.02                   # nominal band = [a + 0.02, b - 0.02] = [0.82, 0.83]: D3 of docs/nmpc.md
+    tilt_entry_s: 1.0                   # a start outside that band: widened band shrinking to it in 1 s (D3b)
