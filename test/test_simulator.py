@@ -89,6 +89,10 @@ def test_static_balance_metrics_are_exact(airframe, tmp_path):
         airframe.vehicle.max_thrust_N - result.series.thrust_cmd_N[0, 0], rel=1e-9)
     assert m["min_obstacle_clearance_m"] == pytest.approx(2.0, abs=1e-9)
     assert m["max_tube_excursion_ratio"] is None and m["mpc"]["solves"] == 0
+    # Vehicles exactly on their commands: Lemma 3's errors vanish.
+    tracking = m["attitude_tracking"]
+    assert tracking["delta_R_configured"] == airframe.disturbance_bounds.attitude_tracking_delta_R
+    assert tracking["delta_R_max"] < 1e-9 and tracking["force_error_max_N"] < 1e-6
     assert m["simulated_s"] == pytest.approx(3.0)
     assert result.series.t_s.shape == (301,)
     json.dumps(m)  # JSON-ready
@@ -136,12 +140,11 @@ def _core_controller_or_skip(name):
 def test_tube_mpc_short_paper_like_run_reaches_the_goal_inside_its_tube(airframe):
     """Closed loop of Algorithm 1 on the full plant (seeded, 8 s): goal reached, constraints and tube held.
 
-    Run at T_a = 0.021 s, the first actuator time constant of the paper's study; at the
-    default 0.041 s the current inner-loop gains lose the vehicles (see docs/study_results.md).
+    At the paper's default actuator time constant T_a = 0.041 s (docs/study_results.md).
     """
     _core_controller_or_skip("tube_mpc")
     scenario = load_scenario("short")
-    settings = SimulationSettings(controller="tube_mpc", seed=1, actuator_time_constant_s=0.021)
+    settings = SimulationSettings(controller="tube_mpc", seed=1)
     m = compute_metrics(simulate(airframe, scenario, settings, plant_cache=_PLANTS))
     assert m["stable"], m
     assert m["final_position_error_m"] <= 0.15 and m["final_attitude_error_rad"] <= 0.1
@@ -197,16 +200,34 @@ def test_bench_plant_only_writes_the_figures_json(tmp_path):
 
 
 def test_tube_mpc_paper_scenario_at_the_paper_actuator_time_constant(airframe):
-    """The paper's 20 s scenario (start tilt nudged into the tightened band), T_a = 0.041 s, seed 0.
+    """The paper's 20 s scenario as printed (start tilt 0.8442), T_a = 0.041 s, seed 0.
 
     Goal reached within c1, c2; obstacle kept clear; the COM inside its tube; every
-    constraint held (seed 0 is one of the 3/10 seeds that hold the tilt band at
-    0.041 s, docs/study_results.md section 2).
+    constraint held (docs/study_results.md).
     """
     _core_controller_or_skip("tube_mpc")
-    m = compute_metrics(simulate(airframe, load_scenario("paper_admissible"),
+    m = compute_metrics(simulate(airframe, load_scenario("paper"),
                                  SimulationSettings(controller="tube_mpc", seed=0), plant_cache=_PLANTS))
     assert m["stable"], m
     assert m["min_obstacle_clearance_m"] > 0.0
     assert m["max_tube_excursion_ratio"] <= 1.0
     assert m["constraints_fulfilled"], m["constraints"]
+
+
+def test_attitude_tracking_metrics_measure_lemma_3(airframe):
+    """A known tilt error of vehicle 1 gives |(R_1 - R_bar_1) e3| = 2 sin(theta/2) and |dF| = T_1 times that."""
+    from mavts_controller.so3 import exp_so3
+    result = _hold_run(airframe, scenario_from_dict(HOVER_STILL))
+    theta = 0.1
+    s = result.series
+    s.vehicle_rotation[:, 0] = np.einsum("tij,jk->tik", s.vehicle_rotation_cmd[:, 0], exp_so3([theta, 0.0, 0.0]))
+    tracking = compute_metrics(result)["attitude_tracking"]
+    chord = 2.0 * np.sin(theta / 2.0)
+    assert tracking["delta_R_max"] == pytest.approx(chord, rel=1e-9)
+    assert tracking["delta_R_p99"] == pytest.approx(chord, rel=1e-9)  # 1 of 6 vehicles, all the time
+    T_1 = float(s.thrust_cmd_N[0, 0])
+    assert tracking["force_error_max_N"] == pytest.approx(T_1 * chord, rel=1e-9)
+    assert tracking["force_error_window_max_N"] == pytest.approx(T_1 * chord, rel=1e-9)  # constant error
+    n, T_m = s.thrust_cmd_N.shape[1], airframe.vehicle.max_thrust_N
+    assert tracking["delta_R_equivalent_force"] == pytest.approx(T_1 * chord / (n * T_m), rel=1e-9)
+    assert tracking["torque_error_max_Nm"] > 0.0

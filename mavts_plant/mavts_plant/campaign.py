@@ -94,15 +94,28 @@ def summarise(tau: float, trials: list[dict[str, Any]]) -> dict[str, Any]:
         "mpc_failures": int(sum(m["mpc"]["failures"] for m in ok)),
         "mpc_fallbacks": int(sum(m["mpc"]["fallbacks"] for m in ok)),
         "unstable_seeds": sorted(int(m["seed"]) for m in trials if not m.get("stable")),
+        "attitude_tracking": _worst_tracking(ok),
     }
     return row
+
+
+def _worst_tracking(trials: list[dict[str, Any]]) -> dict[str, float | None] | None:
+    """Worst Lemma 3 figures over the trials (max of each; see ``metrics.attitude_tracking``)."""
+    tracked = [m["attitude_tracking"] for m in trials if m.get("attitude_tracking")]
+    if not tracked:
+        return None
+    keys = ("delta_R_p99", "delta_R_max", "force_error_window_max_N", "torque_error_window_max_Nm",
+            "delta_R_equivalent_force", "delta_R_equivalent_torque")
+    worst = {f"worst_{k}": _worst([t.get(k) for t in tracked], max) for k in keys}
+    worst["delta_R_configured"] = tracked[0].get("delta_R_configured")
+    return worst
 
 
 def format_table(rows: list[dict[str, Any]]) -> str:
     def f(x, fmt):
         return "n/a" if x is None else format(x, fmt)
     head = (f"{'T_a [s]':>8} {'trials':>6} {'stable':>6} {'constr.':>7} {'clear. [m]':>10} {'tube':>6} "
-            f"{'|p-pd| [m]':>10} {'|e_R| [rad]':>11} {'MPC med/p99/max [ms]':>22}")
+            f"{'|p-pd| [m]':>10} {'|e_R| [rad]':>11} {'MPC med/p99/max [ms]':>22} {'Delta_R p99':>11}")
     lines = [head, "-" * len(head)]
     for r in rows:
         mpc = f"{f(r['mpc_median_solve_ms'], '.1f')}/{f(r['mpc_worst_p99_solve_ms'], '.1f')}/" \
@@ -111,7 +124,8 @@ def format_table(rows: list[dict[str, Any]]) -> str:
                      f"{r['constraints_fulfilled']:>7} {f(r['worst_min_obstacle_clearance_m'], '10.3f'):>10} "
                      f"{f(r['worst_max_tube_excursion_ratio'], '6.2f'):>6} "
                      f"{f(r['worst_final_position_error_m'], '10.3f'):>10} "
-                     f"{f(r['worst_final_attitude_error_rad'], '11.3f'):>11} {mpc:>22}")
+                     f"{f(r['worst_final_attitude_error_rad'], '11.3f'):>11} {mpc:>22} "
+                     f"{f((r.get('attitude_tracking') or {}).get('worst_delta_R_p99'), '11.3f'):>11}")
     return "\n".join(lines)
 
 

@@ -24,6 +24,10 @@ from mavts_plant.simulator import SimulationResult
 
 # metrics.json format version (bump when a key changes meaning).
 METRICS_VERSION = 1
+# Windows of the attitude-tracking figures [s]: the loop time constants over which the
+# tube's effective disturbance bounds average (docs/model_and_sets.md 4; paper_6quad.yaml).
+TRACKING_FORCE_WINDOW_S = 0.28
+TRACKING_TORQUE_WINDOW_S = 0.67
 # A margin counts as violated below minus this: a command exactly on a bound (e.g. the
 # allocation's T_i = T_m, margin -7e-15 N) is on the set, not outside it.
 VIOLATION_TOLERANCE = 1e-9
@@ -37,6 +41,53 @@ def rotation_angle_rad(R_rel: np.ndarray) -> np.ndarray:
 
 def _finite_or_none(x: float) -> float | None:
     return float(x) if np.isfinite(x) else None
+
+
+def _window_mean_max(x: np.ndarray, window_samples: int) -> float:
+    """max over t of |mean of x over the window ending at t| for x (T, 3)."""
+    if x.shape[0] < window_samples:
+        window_samples = max(1, x.shape[0])
+    c = np.cumsum(np.vstack([np.zeros((1, 3)), x]), axis=0)
+    means = (c[window_samples:] - c[:-window_samples]) / window_samples
+    return float(np.linalg.norm(means, axis=1).max())
+
+
+def attitude_tracking(result: SimulationResult) -> dict[str, Any] | None:
+    """Lemma 3's quantities as the plant produced them (issue 3: the Delta_R the tube assumes).
+
+    * ``delta_R_*``: per vehicle ||(R_i - R_bar_i) e3|| (median, p99, max over time and vehicles).
+    * ``force_error_*_N``, ``torque_error_*_Nm``: ||sum_i (Y_i - Y_bar_i)|| and
+      ||sum_i l_i x (Y_i - Y_bar_i)|| with Y_i - Y_bar_i = -T_i R0^T (R_i - R_bar_i) e3 ((27)-(29),
+      commanded thrusts, {F_c}): instantaneous max and the max of their mean over the loop time
+      constants (``TRACKING_*_WINDOW_S``), the way the tube's effective bounds are read.
+    * ``delta_R_equivalent_force`` / ``_torque``: the Delta_R for which (28) / (29) would give those
+      window means (L_F = n T_m Delta_R, L_tau = sum |l_i| T_m Delta_R).
+    """
+    s = result.series
+    if result.joint_offsets_m is None or s.t_s.size < 2:
+        return None
+    z_actual, z_command = s.vehicle_rotation[..., 2], s.vehicle_rotation_cmd[..., 2]  # R_i e3 in {E}
+    dz = z_actual - z_command
+    per_vehicle = np.linalg.norm(dz, axis=2)
+    dY = -np.einsum("tv,tji,tvj->tvi", s.thrust_cmd_N, s.rotation, dz)  # {F_c}
+    dF = dY.sum(axis=1)
+    dtau = np.cross(result.joint_offsets_m[None], dY).sum(axis=1)
+    dt = float(s.t_s[1] - s.t_s[0])
+    force_window = _window_mean_max(dF, max(1, int(round(TRACKING_FORCE_WINDOW_S / dt))))
+    torque_window = _window_mean_max(dtau, max(1, int(round(TRACKING_TORQUE_WINDOW_S / dt))))
+    T_m = result.max_thrust_N
+    n = result.joint_offsets_m.shape[0]
+    arm_sum_m = float(np.sum(np.linalg.norm(result.joint_offsets_m, axis=1)))
+    return {"delta_R_configured": result.attitude_tracking_delta_R,
+            "delta_R_median": float(np.median(per_vehicle)),
+            "delta_R_p99": float(np.percentile(per_vehicle, 99)),
+            "delta_R_max": float(per_vehicle.max()),
+            "force_error_max_N": float(np.linalg.norm(dF, axis=1).max()),
+            "force_error_window_max_N": force_window,
+            "torque_error_max_Nm": float(np.linalg.norm(dtau, axis=1).max()),
+            "torque_error_window_max_Nm": torque_window,
+            "delta_R_equivalent_force": force_window / (n * T_m),
+            "delta_R_equivalent_torque": torque_window / (arm_sum_m * T_m) if arm_sum_m > 0 else None}
 
 
 def compute_metrics(result: SimulationResult) -> dict[str, Any]:
@@ -116,6 +167,7 @@ def compute_metrics(result: SimulationResult) -> dict[str, Any]:
                                       and (not np.isfinite(clearance) or clearance >= 0.0)),
         "mpc": mpc,
         "max_vehicle1_attitude_error_rad": float(np.nanmax(veh_err)) if veh_err.size else None,
+        "attitude_tracking": None if result.diverged else attitude_tracking(result),
         "tube": None if tube is None else {k: _finite_or_none(float(getattr(tube, k))) for k in
                                            ("attitude_error", "angular_velocity_rad_s", "position_m",
                                             "velocity_m_s", "force_N", "torque_Nm") if hasattr(tube, k)},

@@ -140,6 +140,8 @@ class SimulationResult:
     max_thrust_N: float
     tube: Any = None  # TubeRadii of the controller, if any
     extra: dict[str, Any] = field(default_factory=dict)
+    joint_offsets_m: np.ndarray | None = None  # (n, 3) l_i in {F_c} [m] (Lemma 3's torque error)
+    attitude_tracking_delta_R: float | None = None  # the Delta_R the controller's tube assumes [-]
 
 
 def level_vehicle_rotation(R0: np.ndarray) -> np.ndarray:
@@ -295,7 +297,14 @@ def simulate(airframe: Any, scenario: Scenario, settings: SimulationSettings, co
                                    "plant_step_s": settings.plant_step_s,
                                    "control_period_s": settings.control_period_s,
                                    "flapping_rad_per_m_s": settings.flapping_rad_per_m_s,
-                                   "final_adaptive_estimates_rad_s2": plant.adaptive_estimates().tolist()})
+                                   "final_adaptive_estimates_rad_s2": plant.adaptive_estimates().tolist()},
+                            joint_offsets_m=np.array(model.rigid_body.l_m),
+                            attitude_tracking_delta_R=_configured_delta_R(airframe))
+
+
+def _configured_delta_R(airframe: Any) -> float | None:
+    bounds = getattr(airframe, "disturbance_bounds", None)
+    return None if bounds is None else float(bounds.attitude_tracking_delta_R)
 
 
 def _left_bounded_region(plant: Plant, start_goal_m: np.ndarray) -> bool:
