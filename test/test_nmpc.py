@@ -390,3 +390,22 @@ def test_a_cold_start_outside_the_tilt_band_enters_it_gradually() -> None:
     assert entry.tilt_band(5.0) == pytest.approx((0.81, 0.84))
     with pytest.raises(ValueError, match="tilt_entry_s"):
         MpcConfig(tilt_entry_s=-1.0)
+
+
+@pytest.mark.parametrize("clock, overrun", [("wall", True), ("cpu", False)])
+def test_time_budget_on_wall_or_cpu_clock(clock: str, overrun: bool) -> None:
+    """A solve preempted for 50 ms (no CPU used) overruns a 10 ms wall budget, not a CPU one."""
+    import time as time_module
+    m = NominalMpc(MODEL, constraints(), weights(), MpcConfig(time_budget_s=0.01, budget_clock=clock))
+    m.solve(start_state(), GOAL, 0.0)  # cold start: exempt from the budget
+    solve = m.backend.solve
+
+    def preempted(*args, **kwargs):
+        time_module.sleep(0.05)
+        return solve(*args, **kwargs)
+
+    m.backend.solve = preempted
+    shifted = m.solve(start_state(), GOAL, 0.1)
+    assert (shifted.fallback != "none") is overrun, (shifted.status, shifted.fallback)
+    with pytest.raises(ValueError, match="budget_clock"):
+        MpcConfig(budget_clock="gps")

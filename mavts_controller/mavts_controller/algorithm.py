@@ -20,25 +20,33 @@ For a ROS node, the split API ``solve_mpc`` (MPC thread) and ``feedback``
 the old one under a lock, and a late solve never blocks ``feedback``, which
 keeps following the latest plan (up to its horizon, then the terminal law).
 Nothing depends on wall-clock time except the measured solve time.
+
+The per-tick numbers (the nominal between samples, its ω̄̇ and the ancillary law)
+and the knots of a new plan come from small CasADi Functions, compiled to C when
+the MPC's ``codegen`` is on, called through their buffers: the same formulas as
+the numpy ones of ``nmpc_model`` and ``feedback``, ~10x cheaper per tick.
 """
 
 from __future__ import annotations
 
 import math
+import subprocess
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
+import casadi as ca
 import numpy as np
 
-from mavts_controller import mpc_setup
+from mavts_controller import mpc_setup, solver_cache
 from mavts_controller import nmpc_model as nm
-from mavts_controller.airframe import Airframe, build_system_model
+from mavts_controller.airframe import Airframe, Gains, build_system_model
 from mavts_controller.algorithm_output import ControlDiagnostics, ControlOutput, build_output
-from mavts_controller.feedback import NominalPoint, ancillary_wrench
+from mavts_controller.feedback import NominalPoint, ancillary_wrench_sx
 from mavts_controller.nmpc import NominalMpc, state_vector
-from mavts_controller.nmpc_types import MpcConfig, MpcSolution, Obstacle
+from mavts_controller.nmpc_types import MpcConfig, MpcSolution, NominalModel, Obstacle
 from mavts_controller.so3 import project_to_so3
+from mavts_controller.solver_cache import BufferedCall
 from mavts_controller.state import LoadReference, LoadState, VehicleState
 from mavts_controller.terminal import terminal_levels
 from mavts_controller.tube import compute_tube
@@ -46,6 +54,9 @@ from mavts_controller.wrench_set import admissible_wrench_set
 
 SAMPLE_TIME_TOLERANCE_S = 1e-9
 """A call at t_s ≥ t_next − this solves the MPC (float round-off of k·δt)."""
+POLAR_ITERATIONS = 3
+"""Newton steps X ← ½(X + X⁻ᵀ) that put an RK4 knot back on SO(3) (its polar factor, the
+nearest rotation): quadratic, so a drift of 1e-4 is at rounding after three."""
 
 __all__ = ["TubeMpcController", "NominalPlan", "ControlOutput", "ControlDiagnostics"]
 
@@ -101,7 +112,6 @@ class TubeMpcController:
                                                      self.tube)
         self.weights = mpc_setup.mpc_weights(airframe)
         self.nominal_model = mpc_setup.nominal_model(self.model)
-        self._M_inv = np.linalg.inv(self.nominal_model.M_t_kg_m2)
         config = mpc_config if mpc_config is not None else mpc_setup.mpc_config(airframe)
         obstacles = tuple(obstacles)
         if config.obstacle_slots < len(obstacles):
@@ -111,6 +121,12 @@ class TubeMpcController:
         self.constraints = mpc_setup.mpc_constraints(airframe, self.tightened, eps_r, eps_t,
                                                      obstacles)
         self.mpc = NominalMpc(self.nominal_model, self.constraints, self.weights, config)
+        self.compile_errors: list[str] = []  # compiled nominal Functions that run in CasADi's VM instead
+        m = self.nominal_model
+        self._knot = self._buffered(knot_function(m, config.sample_s), config.codegen)
+        self._flow = self._buffered(flow_function(m), config.codegen)
+        self._feedback_law = self._buffered(
+            nominal_feedback_function(m, self.model.M_t_kg_m2, airframe.gains), config.codegen)
         self._lock = threading.Lock()
         self._plan: NominalPlan | None = None
         self._reference: LoadReference | None = None
@@ -215,55 +231,114 @@ class TubeMpcController:
             plan = self._plan
         if plan is None:
             raise RuntimeError("feedback() before the first solve_mpc(): no nominal yet")
-        x_bar, u_bar = self._nominal_state(plan, t_s)
-        nominal = self._nominal_point(x_bar, u_bar)
-        F_0d, tau_0d = ancillary_wrench(load_state, nominal, self.model, self.airframe.gains)
+        j, ds = self._segment(plan, t_s)
+        if j < plan.inputs.shape[0]:  # the usual case: the flow from knot j is part of the call below
+            x_from, u_bar = plan.states[j], plan.inputs[j]
+        else:  # past the horizon: the terminal law's flow, then a zero-length step
+            x_from, u_bar = self._nominal_state(plan, t_s)
+            ds = 0.0
+        x_bar, w_dot, F_0d, tau_0d = self._feedback_law(
+            x_from, u_bar, ds, load_state.position_m, load_state.rotation, load_state.velocity_m_s,
+            load_state.angular_velocity_rad_s)
+        nominal = NominalPoint.trusted(
+            position_m=x_bar[nm.POS], rotation=x_bar[nm.ROT].reshape(3, 3), velocity_m_s=x_bar[nm.VEL],
+            angular_velocity_rad_s=x_bar[nm.OMEGA], force_N=u_bar[nm.FORCE].copy(),
+            torque_Nm=u_bar[nm.TORQUE].copy(), angular_accel_rad_s2=w_dot)
         out = build_output(self, load_state, vehicle_states, nominal, F_0d, tau_0d, plan, t_s,
                            self._last_commands)
         self._last_commands = (float(t_s), out.commands)
         return out
 
     # ---------------------------------------------------------------- nominal
+    def _buffered(self, function: ca.Function, codegen: bool) -> BufferedCall:
+        """``function`` compiled to C (cached) when ``codegen`` and a compiler allow, else in
+        CasADi's VM (same formulas, slower; the reason is kept in ``compile_errors``)."""
+        if codegen and solver_cache.compiler_available():
+            try:
+                function, _ = solver_cache.compiled_function(function)
+            except (RuntimeError, OSError, subprocess.SubprocessError) as exc:
+                self.compile_errors.append(f"{function.name()}: {exc}")
+        return BufferedCall(function)
+
     def _integrate(self, x0: np.ndarray, inputs: np.ndarray) -> np.ndarray:
-        m = self.nominal_model
         xs = [x0]
         for u in inputs:
-            x = nm.rk4_numpy(xs[-1], u, self.sample_s, m.m_t_kg, m.M_t_kg_m2,
-                             m.gravity_m_s2, self._M_inv)
-            x[nm.ROT] = project_to_so3(x[nm.ROT].reshape(3, 3)).reshape(9)
-            xs.append(x)
+            xs.append(self._knot(xs[-1], u))
         return np.array(xs)
 
-    def _nominal_state(self, plan: NominalPlan, t_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """ζ̄(t), ū(t) of a plan at time t (ZOH inputs, exact (21) flow)."""
-        m = self.nominal_model
+    def _segment(self, plan: NominalPlan, t_s: float) -> tuple[int, float]:
+        """(knot j, time since knot j [s]) of ``t_s`` in a plan (ZOH inputs; j = N past the horizon).
+
+        A time within ``SAMPLE_TIME_TOLERANCE_S`` after the knot counts as the knot itself.
+        """
         elapsed = max(0.0, float(t_s) - plan.t_s)
         N = plan.inputs.shape[0]
         j = min(int(math.floor(elapsed / self.sample_s + SAMPLE_TIME_TOLERANCE_S)), N)
+        ds = elapsed - j * self.sample_s
+        return j, ds if ds > SAMPLE_TIME_TOLERANCE_S else 0.0
+
+    def _nominal_state(self, plan: NominalPlan, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """ζ̄(t), ū(t) of a plan at time t (ZOH inputs, exact (21) flow)."""
+        j, ds = self._segment(plan, t_s)
+        N = plan.inputs.shape[0]
         if j >= N:  # past the horizon (MPC late): follow the terminal law, δt steps
             x = plan.states[N].copy()
-            tail = elapsed - N * self.sample_s
+            tail = max(0.0, float(t_s) - plan.t_s) - N * self.sample_s
             ref = plan.reference
             u = self.mpc.terminal_input(x, ref.position_m, ref.rotation)
             while tail > SAMPLE_TIME_TOLERANCE_S:
                 h = min(tail, self.sample_s)
-                x = nm.rk4_numpy(x, u, h, m.m_t_kg, m.M_t_kg_m2, m.gravity_m_s2, self._M_inv)
+                x = self._flow(x, u, h)
                 tail -= h
                 u = self.mpc.terminal_input(x, ref.position_m, ref.rotation)
             return x, u
         u = plan.inputs[j]
-        x = plan.states[j].copy()
-        ds = elapsed - j * self.sample_s
-        if ds > SAMPLE_TIME_TOLERANCE_S:
-            x = nm.rk4_numpy(x, u, ds, m.m_t_kg, m.M_t_kg_m2, m.gravity_m_s2, self._M_inv)
+        x = self._flow(plan.states[j], u, ds) if ds > 0.0 else plan.states[j].copy()
         return x, u
 
-    def _nominal_point(self, x: np.ndarray, u: np.ndarray) -> NominalPoint:
-        # no re-projection here: the knots are on SO(3) (projected when the plan
-        # is made) and RK4 over < δt leaves them off by < 1e-7
-        p, R, v, w = nm.unpack_state(x)
-        # only the ω rows of (21) are needed here
-        w_dot = nm.angular_accel_numpy(w, u[nm.TORQUE], self.nominal_model.M_t_kg_m2, self._M_inv)
-        return NominalPoint(position_m=p, rotation=R, velocity_m_s=v, angular_velocity_rad_s=w,
-                            force_N=u[nm.FORCE].copy(), torque_Nm=u[nm.TORQUE].copy(),
-                            angular_accel_rad_s2=w_dot)
+
+def _polar_rotation_sx(M: ca.SX, iterations: int) -> ca.SX:
+    """Polar factor of a near-rotation ``M`` (3, 3): Newton's X ← ½(X + X⁻ᵀ), X⁻ᵀ = cof(X)/det X."""
+    X = M
+    for _ in range(iterations):
+        r0, r1, r2 = X[0, :].T, X[1, :].T, X[2, :].T
+        cofactors = ca.horzcat(ca.cross(r1, r2), ca.cross(r2, r0), ca.cross(r0, r1)).T
+        X = 0.5 * (X + cofactors / ca.dot(r0, ca.cross(r1, r2)))
+    return X
+
+
+def _nominal_dynamics(model: NominalModel) -> ca.Function:
+    return nm.dynamics_function(model.m_t_kg, model.M_t_kg_m2, model.gravity_m_s2)
+
+
+def knot_function(model: NominalModel, sample_s: float) -> ca.Function:
+    """``x⁺ = P_SO(3)(RK4_δt(x, u))``: the next knot of a plan (RK4 of (21), then back on SO(3))."""
+    x, u = ca.SX.sym("x", nm.STATE_DIM), ca.SX.sym("u", nm.INPUT_DIM)
+    x_next = nm.rk4_step(_nominal_dynamics(model), x, u, sample_s)
+    R = _polar_rotation_sx(nm.rotation_of(x_next), POLAR_ITERATIONS)
+    x_next = ca.vertcat(x_next[nm.POS], ca.reshape(R.T, 9, 1), x_next[nm.VEL], x_next[nm.OMEGA])  # row-major R
+    return ca.Function("mavts_nominal_knot", [x, u], [x_next], ["x", "u"], ["x_next"])
+
+
+def flow_function(model: NominalModel) -> ca.Function:
+    """``x(h)``: one RK4 step of (21) over ``h`` [s] (≤ δt) with ``u`` held."""
+    x, u, h = ca.SX.sym("x", nm.STATE_DIM), ca.SX.sym("u", nm.INPUT_DIM), ca.SX.sym("h")
+    return ca.Function("mavts_nominal_flow", [x, u, h], [nm.rk4_step(_nominal_dynamics(model), x, u, h)],
+                       ["x", "u", "h"], ["x_h"])
+
+
+def nominal_feedback_function(model: NominalModel, M_t_kg_m2: np.ndarray, gains: Gains) -> ca.Function:
+    """One tick's numbers: ζ̄ = RK4 over h from a knot, its ω̄̇ ((21)) and the law (33)-(34).
+
+    Inputs ``(x_knot, u, h, p0, R0 (row-major), v0, omega0)``, outputs ``(x_bar, w_dot_bar,
+    F_0d, tau_0d)``; ``M_t_kg_m2`` is the law's inertia (the system model's).
+    """
+    f = _nominal_dynamics(model)
+    x, u, h = ca.SX.sym("x", nm.STATE_DIM), ca.SX.sym("u", nm.INPUT_DIM), ca.SX.sym("h")
+    p0, R0, v0, w0 = (ca.SX.sym(n, k) for n, k in (("p0", 3), ("R0", 9), ("v0", 3), ("w0", 3)))
+    x_bar = nm.rk4_step(f, x, u, h)
+    w_dot = f(x_bar, u)[nm.OMEGA]
+    F, tau = ancillary_wrench_sx(p0, ca.reshape(R0, 3, 3).T, v0, w0, x_bar[nm.POS], nm.rotation_of(x_bar),
+                                 x_bar[nm.VEL], x_bar[nm.OMEGA], u[nm.FORCE], w_dot, M_t_kg_m2, gains)
+    return ca.Function("mavts_nominal_feedback", [x, u, h, p0, R0, v0, w0], [x_bar, w_dot, F, tau],
+                       ["x_knot", "u", "h", "p0", "R0", "v0", "omega0"], ["x_bar", "w_dot_bar", "F_0d", "tau_0d"])

@@ -93,6 +93,7 @@ class Allocator:
         self.Bt3 = self.B.T.reshape(self.n, 3, 6)  # B_i^T blocks
         self.B_pinv = np.linalg.pinv(self.B)
         self.T_m = airframe.vehicle.max_thrust_N
+        self.T_m_sq_N2 = self.T_m**2
         cos_a = airframe.joint_cos_min
         self.tan_a = math.sqrt(1.0 - cos_a * cos_a) / cos_a
         w = np.ones(6)
@@ -193,13 +194,13 @@ class Allocator:
 
     def allocate(self, F_0d_N: ArrayLike, tau_0d_Nm: ArrayLike) -> AllocationResult:
         """Thrust vectors for the wrench ``(F_0d [N; {F_c}], tau_0d [N m; {F_c}])``."""
-        u = np.concatenate([np.asarray(F_0d_N, dtype=float), np.asarray(tau_0d_Nm, dtype=float)])
-        if u.shape != (6,) or not np.all(np.isfinite(u)):
+        F, tau = np.asarray(F_0d_N, dtype=float), np.asarray(tau_0d_Nm, dtype=float)
+        u = np.concatenate([F.ravel(), tau.ravel()])
+        # each part a 3-vector (a 4 + 2 split also has 6 entries); the method: np.all's dispatch costs more
+        if F.shape != (3,) or tau.shape != (3,) or not np.isfinite(u).all():
             raise ValueError(f"wrench (F_0d_N, tau_0d_Nm) must be two finite 3-vectors, got {u.tolist()}")
         Y = (self.B_pinv @ u).reshape(self.n, 3)
-        s = -Y[:, 2]
-        r = np.hypot(Y[:, 0], Y[:, 1])
-        if np.all(r <= self.tan_a * s + MEMBERSHIP_TOL) and np.all(np.einsum("ij,ij->i", Y, Y) <= self.T_m**2):
+        if self._in_U_T(Y):
             achieved = self.B @ Y.ravel()
             return AllocationResult(Y, True, achieved - u, "min_norm", 0, achieved)
         # Warm start from the last tick unless the pseudo-inverse multiplier is closer.
@@ -227,6 +228,14 @@ class Allocator:
         achieved = self.B @ P.ravel()
         residual = achieved - u
         return AllocationResult(P, bool(ok), residual, method, iters, achieved)
+
+    def _in_U_T(self, Y: FloatArray) -> bool:
+        """Every Y_i in U_T, within ``MEMBERSHIP_TOL`` on the cone (the fast path's test)."""
+        s = -Y[:, 2]  # axial component along -e3
+        r = np.hypot(Y[:, 0], Y[:, 1])
+        # array methods and max() instead of np.all(): same comparisons, less dispatch
+        return bool((r <= self.tan_a * s + MEMBERSHIP_TOL).all()) and \
+            np.einsum("ij,ij->i", Y, Y).max() <= self.T_m_sq_N2
 
     def _in_Uw(self, u: FloatArray) -> bool:
         return bool(np.allclose(self._project_onto_Uw(u), u, rtol=0.0, atol=1e-12))
@@ -297,40 +306,68 @@ def vehicle_commands(
     R0 = np.asarray(R0, dtype=float)
     Y = result.thrust_vectors_N
     n = Y.shape[0]
-    yaws = np.broadcast_to(np.asarray(yaw_ref_rad, dtype=float), (n,))
     if previous is not None and (dt_s is None or dt_s <= 0.0):
         raise ValueError(f"dt_s must be > 0 when previous commands are given, got {dt_s}")
     T = np.sqrt(np.einsum("ij,ij->i", Y, Y))
-    b3 = -(Y @ R0.T)
-    low = T <= MIN_THRUST_FOR_DIRECTION_N
-    b3[~low] /= T[~low, None]
-    b3[low] = R0[:, 2]
-    c = np.zeros((n, 3))
-    c[:, 0] = np.cos(yaws)
-    c[:, 1] = np.sin(yaws)
-    b2 = _cross_rows(b3, c)
-    nb2 = np.sqrt(np.einsum("ij,ij->i", b2, b2))
-    degenerate = nb2 < 1e-9  # thrust axis along the yaw direction: use the load's x axis as heading
-    if np.any(degenerate):
-        b2[degenerate] = _cross_rows(b3[degenerate], np.broadcast_to(R0[:, 0], (int(degenerate.sum()), 3)))
-        nb2[degenerate] = np.linalg.norm(b2[degenerate], axis=1)
-    b2 /= nb2[:, None]
-    b1 = _cross_rows(b2, b3)
-    R_all = np.stack([b1, b2, b3], axis=2)  # columns b1, b2, b3
+    b3 = _thrust_axes(Y, T, R0)
+    b2 = _heading_axes(b3, yaw_ref_rad, R0)
+    # R_bar_i = [b1 b2 b3] written column by column (np.stack's dispatch costs more than the copies)
+    R_all = np.empty((n, 3, 3))
+    R_all[:, :, 0] = _cross_rows(b2, b3)
+    R_all[:, :, 1] = b2
+    R_all[:, :, 2] = b3
     R_all.setflags(write=False)
     commands = []
     zero = np.zeros(3)
     zero.setflags(write=False)
-    for i in range(n):
+    for i, T_i in enumerate(T.tolist()):
         R_cmd = R_all[i]
         rate = zero if previous is None else log_so3(previous[i].rotation_cmd.T @ R_cmd) / dt_s
-        commands.append(VehicleCommand.trusted(R_cmd, rate, float(T[i])))
+        commands.append(VehicleCommand.trusted(R_cmd, rate, T_i))
     return commands
 
 
+def _thrust_axes(Y: FloatArray, T_N: FloatArray, R0: FloatArray) -> FloatArray:
+    """b3_i = -R0 Y_i / T_i [{E}], or R0 e3 for a vehicle without thrust to point."""
+    b3 = -(Y @ R0.T)
+    if T_N.min() > MIN_THRUST_FOR_DIRECTION_N:  # the usual case: one test instead of the masks
+        b3 /= T_N[:, None]
+        return b3
+    low = T_N <= MIN_THRUST_FOR_DIRECTION_N
+    b3[~low] /= T_N[~low, None]
+    b3[low] = R0[:, 2]
+    return b3
+
+
+def _heading_axes(b3: FloatArray, yaw_ref_rad: float | Sequence[float], R0: FloatArray) -> FloatArray:
+    """b2_i = (b3_i x c_i)/|b3_i x c_i| with c_i = (cos psi_i, sin psi_i, 0) [{E}]."""
+    n = b3.shape[0]
+    yaw = np.asarray(yaw_ref_rad, dtype=float)
+    if yaw.ndim == 0:  # one heading for all: its direction once (np.cos/np.sin as for an array: same bits)
+        c = np.array([[np.cos(yaw), np.sin(yaw), 0.0]])
+    else:
+        yaws = np.broadcast_to(yaw, (n,))
+        c = np.zeros((n, 3))
+        c[:, 0] = np.cos(yaws)
+        c[:, 1] = np.sin(yaws)
+    b2 = _cross_rows(b3, c)
+    nb2 = np.sqrt(np.einsum("ij,ij->i", b2, b2))
+    if nb2.min() < 1e-9:  # thrust axis along the yaw direction: use the load's x axis as heading
+        degenerate = nb2 < 1e-9
+        b2[degenerate] = _cross_rows(b3[degenerate], np.broadcast_to(R0[:, 0], (int(degenerate.sum()), 3)))
+        nb2[degenerate] = np.linalg.norm(b2[degenerate], axis=1)
+    b2 /= nb2[:, None]
+    return b2
+
+
+_NEXT = np.array([1, 2, 0])  # column k -> k+1 (mod 3)
+_AFTER_NEXT = np.array([2, 0, 1])  # column k -> k+2 (mod 3)
+
+
 def _cross_rows(a: FloatArray, b: FloatArray) -> FloatArray:
-    out = np.empty_like(b)
-    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
-    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
-    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-    return out
+    """Row-wise a x b, (n, 3); ``b`` may be one row, broadcast to all.
+
+    ``(a x b)_k = a_{k+1} b_{k+2} - a_{k+2} b_{k+1}`` on whole column permutations:
+    the same products and differences as per column, in fewer numpy calls.
+    """
+    return a.take(_NEXT, 1) * b.take(_AFTER_NEXT, 1) - a.take(_AFTER_NEXT, 1) * b.take(_NEXT, 1)

@@ -9,7 +9,8 @@ feedback at 100 Hz) for ``--steps`` MPC samples and reports:
   cold first solve is excluded and printed separately);
 * ``mpc_n20_solve_median_ms``: the same at N = 20;
 * ``feedback_allocation_median_ms``: per feedback call for six vehicles, the
-  ancillary law (32)-(34) (``feedback.ancillary_wrench``) + the allocation
+  ancillary law (32)-(34) (with the nominal point, one compiled call:
+  ``algorithm.nominal_feedback_function``) + the allocation
   (``allocation.allocate``) + the commands (45)-(46)
   (``allocation.vehicle_commands``), timed inside the closed loop;
   ``controller_feedback_call_median_ms`` (extra) is the whole
@@ -35,7 +36,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from mavts_controller import algorithm, algorithm_output
+from mavts_controller import algorithm_output
 from mavts_controller.airframe import load_airframe
 from mavts_controller.algorithm import TubeMpcController
 from mavts_controller.mpc_setup import mpc_config
@@ -80,11 +81,11 @@ def _timed_run(ctrl: TubeMpcController, scenario: object, duration: float,
                settings: NominalSimSettings) -> tuple[object, np.ndarray]:
     """Closed-loop run with the feedback-law + allocation time recorded per call."""
     counter: list[float] = [0.0]
-    originals = (algorithm.ancillary_wrench, algorithm_output.allocate,
-                 algorithm_output.vehicle_commands)
-    algorithm.ancillary_wrench = _Timed(originals[0], counter)  # type: ignore[assignment]
-    algorithm_output.allocate = _Timed(originals[1], counter)  # type: ignore[assignment]
-    algorithm_output.vehicle_commands = _Timed(originals[2], counter)  # type: ignore[assignment]
+    originals = (algorithm_output.allocate, algorithm_output.vehicle_commands)
+    law = ctrl._feedback_law  # the nominal point and the ancillary law, one call
+    ctrl._feedback_law = _Timed(law, counter)  # type: ignore[assignment]
+    algorithm_output.allocate = _Timed(originals[0], counter)  # type: ignore[assignment]
+    algorithm_output.vehicle_commands = _Timed(originals[1], counter)  # type: ignore[assignment]
     feedback = ctrl.feedback
 
     def counted_feedback(*args: object) -> object:
@@ -96,8 +97,8 @@ def _timed_run(ctrl: TubeMpcController, scenario: object, duration: float,
     try:
         log = run_closed_loop(ctrl, scenario, duration, settings)  # type: ignore[arg-type]
     finally:
-        (algorithm.ancillary_wrench, algorithm_output.allocate,
-         algorithm_output.vehicle_commands) = originals
+        algorithm_output.allocate, algorithm_output.vehicle_commands = originals
+        ctrl._feedback_law = law  # type: ignore[assignment]
         del ctrl.feedback
     return log, np.array(counter[:-1])
 

@@ -24,10 +24,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .airframe import Gains, SystemModel
+from .nmpc_model import hat_sx
 from .state import LoadState
 
 FloatArray = NDArray[np.float64]
@@ -73,6 +75,18 @@ class NominalPoint:
                 raise ValueError(f"NominalPoint.{name} must have shape {shape}, got {arr.shape}")
             object.__setattr__(self, name, arr)
 
+    @classmethod
+    def trusted(cls, position_m: FloatArray, rotation: FloatArray, velocity_m_s: FloatArray,
+                angular_velocity_rad_s: FloatArray, force_N: FloatArray, torque_Nm: FloatArray,
+                angular_accel_rad_s2: FloatArray) -> "NominalPoint":
+        """Build without the shape checks, for the controller's tick whose arrays come
+        from a Function of fixed output sizes (seven np.asarray calls saved)."""
+        obj = object.__new__(cls)
+        obj.__dict__.update(position_m=position_m, rotation=rotation, velocity_m_s=velocity_m_s,
+                            angular_velocity_rad_s=angular_velocity_rad_s, force_N=force_N,
+                            torque_Nm=torque_Nm, angular_accel_rad_s2=angular_accel_rad_s2)
+        return obj
+
 
 def nominal_angular_accel(
     omega_bar_rad_s: ArrayLike, tau_bar_Nm: ArrayLike, model: SystemModel
@@ -96,6 +110,35 @@ def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
+def _vee_skew_sx(S: ca.SX) -> ca.SX:
+    return 0.5 * ca.vertcat(S[2, 1] - S[1, 2], S[0, 2] - S[2, 0], S[1, 0] - S[0, 1])
+
+
+_NUMPY_OPS = (_hat, _vee_skew, _cross)
+_SX_OPS = (hat_sx, _vee_skew_sx, ca.cross)
+
+
+def _ancillary_law(p0, R0, v0, omega0, p_bar, R_bar, v_bar, w_bar, F_bar, w_dot_bar, M_t, gains: Gains, ops):
+    """(32)-(34) in our form (module docstring), written once for numpy arrays and CasADi SX alike.
+
+    ``ops`` = (hat, vee of the skew part, cross) for the kind of the arguments; ``M_t`` is
+    a numpy array for numpy arguments and a DM for SX ones. Returns ``(F_0d, tau_0d)``.
+    """
+    hat, vee_skew, cross = ops
+    Q = R0.T @ R_bar
+    e = vee_skew(Q)
+    wb_body = Q @ w_bar
+    omega_r = wb_body + gains.k1 * e
+    e_omega = omega0 - omega_r
+    dQ = Q @ hat(w_bar) - hat(omega0) @ Q
+    de = vee_skew(dQ)
+    domega_r = -cross(omega0, wb_body) + Q @ w_dot_bar + gains.k1 * de
+    tau = M_t @ domega_r + cross(omega_r, M_t @ omega_r) - gains.k2 * e_omega
+    pd_world = gains.k3 * (p0 - p_bar) + gains.k4 * (v0 - v_bar)
+    F = F_bar - R0.T @ pd_world
+    return F, tau
+
+
 def ancillary_wrench_arrays(
     p0: FloatArray,
     R0: FloatArray,
@@ -106,22 +149,20 @@ def ancillary_wrench_arrays(
     m_t_kg: float,
     gains: Gains,
 ) -> tuple[FloatArray, FloatArray]:
-    """Array form of :func:`ancillary_wrench` (hot path, no validation)."""
+    """Array form of :func:`ancillary_wrench` (no validation)."""
     del m_t_kg  # the PD gains k3, k4 are forces per metre / per m/s already
-    Rb = nominal.rotation
-    wb = nominal.angular_velocity_rad_s
-    Q = R0.T @ Rb
-    e = _vee_skew(Q)
-    wb_body = Q @ wb
-    omega_r = wb_body + gains.k1 * e
-    e_omega = omega0 - omega_r
-    dQ = Q @ _hat(wb) - _hat(omega0) @ Q
-    de = _vee_skew(dQ)
-    domega_r = -_cross(omega0, wb_body) + Q @ nominal.angular_accel_rad_s2 + gains.k1 * de
-    tau = M_t @ domega_r + _cross(omega_r, M_t @ omega_r) - gains.k2 * e_omega
-    pd_world = gains.k3 * (p0 - nominal.position_m) + gains.k4 * (v0 - nominal.velocity_m_s)
-    F = nominal.force_N - R0.T @ pd_world
-    return F, tau
+    return _ancillary_law(p0, R0, v0, omega0, nominal.position_m, nominal.rotation, nominal.velocity_m_s,
+                          nominal.angular_velocity_rad_s, nominal.force_N, nominal.angular_accel_rad_s2,
+                          M_t, gains, _NUMPY_OPS)
+
+
+def ancillary_wrench_sx(p0: ca.SX, R0: ca.SX, v0: ca.SX, omega0: ca.SX, p_bar: ca.SX, R_bar: ca.SX,
+                        v_bar: ca.SX, w_bar: ca.SX, F_bar: ca.SX, w_dot_bar: ca.SX,
+                        M_t: FloatArray, gains: Gains) -> tuple[ca.SX, ca.SX]:
+    """:func:`ancillary_wrench_arrays` on CasADi symbols (R0, R_bar as (3, 3)), to compile it
+    with the nominal into one Function (the controller's tick; ~30 us of numpy calls otherwise)."""
+    return _ancillary_law(p0, R0, v0, omega0, p_bar, R_bar, v_bar, w_bar, F_bar, w_dot_bar,
+                          ca.DM(np.asarray(M_t, dtype=float)), gains, _SX_OPS)
 
 
 def ancillary_wrench(

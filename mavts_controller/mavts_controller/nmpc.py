@@ -30,10 +30,11 @@ import numpy as np
 
 from mavts_controller import nmpc_model as nm
 from mavts_controller import nmpc_problem as npb
-from mavts_controller.nmpc_solver import BackendResult, BufferedCall, GaussNewtonSqp, IpoptSolver
+from mavts_controller.nmpc_solver import BackendResult, GaussNewtonSqp, IpoptSolver
 from mavts_controller.nmpc_terminal import saturate_wrench, terminal_wrench, terminal_values
 from mavts_controller.nmpc_types import (MpcConfig, MpcConstraints, MpcSolution, MpcWeights,
                                          NominalModel)
+from mavts_controller.solver_cache import BufferedCall
 
 INACTIVE_TERMINAL_LEVEL = 1e9
 """Level handed to the solver while Ω_r × Ω_t is not imposed (never binding)."""
@@ -334,7 +335,8 @@ class NominalMpc:
             result = self.solver_hook(result)
         # a cold start (initialisation, Algorithm 1) is exempt: its answer beats
         # a terminal-law fallback, and a threaded node's feedback is not blocked
-        overrun = (not cold) and solve_time > self.config.budget_s
+        elapsed = solve_cpu if self.config.budget_clock == "cpu" else solve_time
+        overrun = (not cold) and elapsed > self.config.budget_s
         if result.success and not overrun and np.all(np.isfinite(result.w)):
             self._plan = np.array(result.w, dtype=float)
             # x_0 is fixed by its bounds; remove the QP's 1e-11 round-off

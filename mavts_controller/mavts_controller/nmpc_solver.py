@@ -29,6 +29,7 @@ import casadi as ca
 import numpy as np
 
 from mavts_controller import solver_cache
+from mavts_controller.solver_cache import BufferedCall
 from mavts_controller.nmpc_problem import SymbolicProblem
 
 HPIPM_INFINITY = 1e8
@@ -63,39 +64,6 @@ class BackendResult:
     status: str
     iterations: int
     cost: float
-
-
-class BufferedCall:
-    """Calls a CasADi Function through its FunctionBuffer on fixed numpy arrays (dense inputs and outputs).
-
-    ``function(x, ...)`` from Python converts every argument to a DM and each result
-    back, which costs more than the compiled code itself for small Functions called
-    every tick (the plant's control period: ~90 us of conversions on ~30 us of work);
-    the buffer evaluates on the arrays' memory in place and gives the same numbers.
-    """
-
-    def __init__(self, function: ca.Function) -> None:
-        self.inputs = [np.zeros(function.nnz_in(i)) for i in range(function.n_in())]
-        self.outputs = [np.zeros(function.nnz_out(i)) for i in range(function.n_out())]
-        self._buffer, self._evaluate = function.buffer()
-        for i, arr in enumerate(self.inputs):
-            self._buffer.set_arg(i, memoryview(arr))
-        for i, arr in enumerate(self.outputs):
-            self._buffer.set_res(i, memoryview(arr))
-
-    def __call__(self, *args: np.ndarray) -> "np.ndarray | tuple[np.ndarray, ...]":
-        """The output for ``args`` (flat nonzeros), as a new array; a tuple of them for several outputs."""
-        if len(args) != len(self.inputs):
-            raise ValueError(f"{len(args)} arguments, the Function takes {len(self.inputs)}")
-        for i, (arr, value) in enumerate(zip(self.inputs, args)):
-            flat = np.ravel(value)
-            if flat.size != arr.size:  # no silent broadcasting: CasADi rejected this too
-                raise ValueError(f"argument {i} has {flat.size} entries, expected {arr.size}")
-            arr[:] = flat
-        self._evaluate()
-        if len(self.outputs) == 1:
-            return self.outputs[0].copy()
-        return tuple(out.copy() for out in self.outputs)
 
 
 class GaussNewtonSqp:
@@ -168,22 +136,46 @@ class GaussNewtonSqp:
                                        "res_g_max": qp_tolerance, "res_b_max": qp_tolerance,
                                        "res_d_max": qp_tolerance, "res_m_max": qp_tolerance}})
         self._tol = step_tolerance
+        # Buffers instead of DM arguments: converting the ~2000 bounds and the sparse H, A
+        # to and from DMs cost ~0.3 ms per QP. The QP reads H, g, A where the QP-data
+        # Function writes them; the unset warm-start inputs stay at their default, zero;
+        # a fresh QP workspace per solve, as with DM calls (same answers).
+        self._data = BufferedCall(self._fun)
+        self._qp_call = BufferedCall(self._qp, fresh_workspace=True)
+        for data_index, name in enumerate(("h", "g", "a")):  # H, g, A: the data Function's first outputs
+            qp_index = ca.conic_in().index(name)
+            if self._fun.sparsity_out(data_index) != self._qp.sparsity_in(qp_index):
+                raise RuntimeError(f"QP input {name!r}: the data Function's sparsity differs from the solver's")
+            self._qp_call.share_input(qp_index, self._data.outputs[data_index])
+        self._qp_bounds = [self._qp_call.inputs[ca.conic_in().index(name)] for name in ("lba", "uba", "lbx", "ubx")]
 
     def solve(self, w0: np.ndarray, p: np.ndarray, lbw: np.ndarray, ubw: np.ndarray,
               max_iterations: int) -> BackendResult:
-        """Run up to ``max_iterations`` full Gauss-Newton steps from ``w0``."""
+        """Run up to ``max_iterations`` full Gauss-Newton steps from ``w0`` (one thread at a time:
+        the QP data and bounds live in this solver's buffers)."""
         w = np.array(w0, dtype=float)
         cost = float("nan")
         status = "max_iterations"
         iterations = 0
+        w_in, p_in = self._data.inputs
+        p = np.ravel(p)
+        if p.size != p_in.size:  # no silent broadcasting into the buffer
+            raise ValueError(f"p has {p.size} entries, the QP-data Function takes {p_in.size}")
+        p_in[:] = p
+        _, _, _, h, cost_out = self._data.outputs
+        lba, uba, lbx, ubx = self._qp_bounds
         for _ in range(max_iterations):
-            H, g, A, h, cost_dm = self._fun(w, p)
-            cost = float(cost_dm)
-            sol = self._qp(h=H, g=g, a=A, lba=self._lbg - np.ravel(h.full()),
-                           uba=self._ubg - np.ravel(h.full()), lbx=lbw - w, ubx=ubw - w)
+            w_in[:] = w
+            self._data.evaluate()
+            cost = float(cost_out[0])
+            np.subtract(self._lbg, h, out=lba)
+            np.subtract(self._ubg, h, out=uba)
+            np.subtract(lbw, w, out=lbx)
+            np.subtract(ubw, w, out=ubx)
+            self._qp_call.evaluate()
             iterations += 1
-            stats = self._qp.stats()
-            dw = np.ravel(sol["x"].full())
+            stats = self._qp_call.stats()
+            dw = self._qp_call.outputs[0].copy()
             if not stats.get("success", False) or not np.all(np.isfinite(dw)):
                 return BackendResult(w, False, f"qp_failed:{stats.get('return_status')}",
                                      iterations, cost)

@@ -172,6 +172,9 @@ class MpcConstraints:
             raise ValueError(f"obstacle_inflation_m must be >= 0, got {self.obstacle_inflation_m}")
 
 
+BUDGET_CLOCKS = ("wall", "cpu")
+
+
 @dataclass(frozen=True)
 class MpcConfig:
     """Structure and solver settings (fixed at build time).
@@ -193,6 +196,10 @@ class MpcConfig:
     obstacle_slots : obstacles the problem is built for (unused slots are
         parked far away; more obstacles need a rebuild).
     ipopt_tolerance, ipopt_max_iterations : IPOPT settings.
+    budget_clock : ``"wall"`` (default: a real-time node) or ``"cpu"``: the
+        clock the time budget is judged on. The offline simulator uses the
+        solving thread's CPU time so that a run's results do not depend on
+        what else the machine is doing (a preempted solve is not an overrun).
     tilt_entry_s : a cold start outside the nominal tilt band gets a band
         widened to contain it, shrinking linearly to the nominal band within
         this time [s] (0 = the nominal band at once; decision D3b of docs/nmpc.md).
@@ -213,6 +220,7 @@ class MpcConfig:
     ipopt_tolerance: float = 1e-6
     ipopt_max_iterations: int = 200
     tilt_entry_s: float = 0.0
+    budget_clock: str = "wall"
 
     def __post_init__(self) -> None:
         if not (isinstance(self.horizon_steps, int) and 1 <= self.horizon_steps <= 100):
@@ -230,6 +238,8 @@ class MpcConfig:
             _positive(name, getattr(self, name))
         if self.time_budget_s is not None and not float(self.time_budget_s) > 0.0:
             raise ValueError(f"time_budget_s must be > 0 or None, got {self.time_budget_s}")
+        if self.budget_clock not in BUDGET_CLOCKS:
+            raise ValueError(f"budget_clock must be one of {BUDGET_CLOCKS}, got {self.budget_clock!r}")
         if not (math.isfinite(float(self.tilt_entry_s)) and 0.0 <= float(self.tilt_entry_s) <= 10.0):
             raise ValueError(f"tilt_entry_s must be in [0, 10] s, got {self.tilt_entry_s}")
         if not (isinstance(self.obstacle_slots, int) and 0 <= self.obstacle_slots <= 16):

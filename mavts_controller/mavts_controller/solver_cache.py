@@ -10,6 +10,9 @@ not, because they are inputs of the function.
 
 Concurrent builders are safe: each compiles into a private temporary file and
 renames it into place atomically.
+
+``BufferedCall`` evaluates a (compiled or not) Function on fixed numpy arrays,
+without the per-call DM conversions, for the small Functions called every tick.
 """
 
 from __future__ import annotations
@@ -19,9 +22,11 @@ import os
 import shutil
 import subprocess
 import tempfile
+import threading
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
 CACHE_ENV_VAR = "MAVTS_CACHE_DIR"
 DEFAULT_CACHE_DIR = Path.home() / ".cache" / "mavts"
@@ -89,3 +94,72 @@ def compiled_function(function: ca.Function) -> tuple[ca.Function, bool]:
                 raise RuntimeError(f"compiling {function.name()} failed: {result.stderr[-2000:]}")
             os.replace(tmp_lib, library)
     return ca.external(function.name(), str(library)), was_cached
+
+
+class BufferedCall:
+    """Calls a CasADi Function through its FunctionBuffer on fixed numpy arrays (dense inputs and outputs).
+
+    ``function(x, ...)`` from Python converts every argument to a DM and each result
+    back, which costs more than the compiled code itself for small Functions called
+    every tick (the plant's control period: ~90 us of conversions on ~30 us of work);
+    the buffer evaluates on the arrays' memory in place and gives the same numbers.
+
+    ``fresh_workspace``: a new buffer (zeroed work vector) for every evaluation, as a
+    DM call has. Needed for CasADi's HPIPM interface, whose answer to a QP otherwise
+    depends on the QPs solved before it (measured); ~10 us a call.
+
+    A call holds a lock from writing the inputs to copying the outputs, so threads may
+    share one (the controller's MPC and feedback threads do); ``evaluate`` on the raw
+    ``inputs``/``outputs`` is for one thread only.
+    """
+
+    def __init__(self, function: ca.Function, fresh_workspace: bool = False) -> None:
+        self.inputs = [np.zeros(function.nnz_in(i)) for i in range(function.n_in())]
+        self.outputs = [np.zeros(function.nnz_out(i)) for i in range(function.n_out())]
+        self._function = function
+        self._fresh_workspace = fresh_workspace
+        self._lock = threading.Lock()
+        self._bind()
+
+    def _bind(self) -> None:
+        self._buffer, self._evaluate = self._function.buffer()
+        for i, arr in enumerate(self.inputs):
+            self._buffer.set_arg(i, memoryview(arr))
+        for i, arr in enumerate(self.outputs):
+            self._buffer.set_res(i, memoryview(arr))
+
+    def share_input(self, index: int, array: np.ndarray) -> None:
+        """Read input ``index`` from ``array``'s memory from now on (e.g. another call's output:
+        chained Functions then pass sparse nonzeros without a copy or a DM)."""
+        if array.dtype != np.float64 or array.ndim != 1 or not array.flags.c_contiguous:
+            raise ValueError("a shared input must be a contiguous float64 vector")
+        if array.size != self.inputs[index].size:
+            raise ValueError(f"input {index} has {self.inputs[index].size} entries, the array {array.size}")
+        self.inputs[index] = array
+        self._buffer.set_arg(index, memoryview(array))
+
+    def evaluate(self) -> None:
+        """Evaluate on the current contents of ``inputs`` into ``outputs`` (no copies)."""
+        if self._fresh_workspace:
+            self._bind()
+        self._evaluate()
+
+    def stats(self) -> dict:
+        """The Function's statistics of the last evaluation (e.g. a QP solver's ``success``)."""
+        return self._buffer.stats()
+
+    def __call__(self, *args: np.ndarray) -> "np.ndarray | tuple[np.ndarray, ...]":
+        """The output for ``args`` (flat nonzeros), as a new array; a tuple of them for several outputs."""
+        if len(args) != len(self.inputs):
+            raise ValueError(f"{len(args)} arguments, the Function takes {len(self.inputs)}")
+        flats = [np.ravel(value) for value in args]
+        for i, (arr, flat) in enumerate(zip(self.inputs, flats)):
+            if flat.size != arr.size:  # no silent broadcasting: CasADi rejected this too
+                raise ValueError(f"argument {i} has {flat.size} entries, expected {arr.size}")
+        with self._lock:
+            for arr, flat in zip(self.inputs, flats):
+                arr[:] = flat
+            self.evaluate()
+            if len(self.outputs) == 1:
+                return self.outputs[0].copy()
+            return tuple(out.copy() for out in self.outputs)

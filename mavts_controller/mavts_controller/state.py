@@ -141,12 +141,14 @@ class VehicleState:
         T = np.asarray(thrusts_N, dtype=float)
         if T.shape != (n,):
             raise ValueError(f"thrust_N must have shape ({n},), got {T.shape}")
+        thrusts = T.tolist()
+        if not (np.isfinite(T).all() and (T >= 0.0).all()):  # one test; the scalar check words the error
+            thrusts = [_checked_thrust(T_i) for T_i in thrusts]
         states = []
-        for R_i, w_i, T_i in zip(R, w, T.tolist()):
+        for R_i, w_i, T_i in zip(R, w, thrusts):
             state = object.__new__(cls)
-            object.__setattr__(state, "rotation", R_i)  # read-only views of the checked copies
-            object.__setattr__(state, "angular_velocity_rad_s", w_i)
-            object.__setattr__(state, "thrust_N", _checked_thrust(T_i))
+            # read-only views of the checked copies; one dict update, not three frozen setattrs
+            state.__dict__.update(rotation=R_i, angular_velocity_rad_s=w_i, thrust_N=T_i)
             states.append(state)
         return states
 
@@ -177,6 +179,9 @@ def _zero3() -> FloatArray:
     z = np.zeros(3)
     z.setflags(write=False)
     return z
+
+
+_ZERO3 = _zero3()
 
 
 @dataclass(frozen=True)
@@ -218,10 +223,9 @@ class VehicleCommand:
         """Build without validation, for the allocation hot path whose outputs
         are orthonormal by construction (saves ~20 us per vehicle per tick)."""
         obj = object.__new__(cls)
-        object.__setattr__(obj, "rotation_cmd", rotation_cmd)
-        object.__setattr__(obj, "body_rate_cmd_rad_s", body_rate_cmd_rad_s)
-        object.__setattr__(obj, "thrust_N", float(thrust_N))
-        object.__setattr__(
-            obj, "angular_accel_cmd_rad_s2", _zero3() if angular_accel_cmd_rad_s2 is None else angular_accel_cmd_rad_s2
-        )
+        # one dict update instead of four frozen-dataclass object.__setattr__ calls;
+        # the zero feed-forward is shared (read-only)
+        obj.__dict__.update(
+            rotation_cmd=rotation_cmd, body_rate_cmd_rad_s=body_rate_cmd_rad_s, thrust_N=float(thrust_N),
+            angular_accel_cmd_rad_s2=_ZERO3 if angular_accel_cmd_rad_s2 is None else angular_accel_cmd_rad_s2)
         return obj

@@ -34,12 +34,17 @@ def build_controller(name: str, airframe: Any, realised: RealisedScenario) -> An
     if name == "tube_mpc":
         try:
             from mavts_controller.algorithm import TubeMpcController
+            from mavts_controller.mpc_setup import mpc_config
             from mavts_controller.nmpc_types import Obstacle
         except ImportError as exc:
             raise ControllerUnavailable(f"tube_mpc controller not available: {exc}") from exc
         obstacles = [Obstacle(centre_m=c.copy(), radius_m=float(r))
                      for c, r in zip(realised.obstacle_centres_m, realised.obstacle_radii_m)]
-        return TubeMpcController(airframe_for_scenario(airframe, realised), obstacles=obstacles)
+        scenario_airframe = airframe_for_scenario(airframe, realised)
+        # Offline: judge the NMPC's time budget on CPU time, so a run's result does not
+        # depend on the machine's load (a preempted solve is not an overrun).
+        config = mpc_config(scenario_airframe, budget_clock="cpu")
+        return TubeMpcController(scenario_airframe, obstacles=obstacles, mpc_config=config)
     raise ValueError(f"controller = {name!r} must be 'tube_mpc' or 'baseline'")
 
 

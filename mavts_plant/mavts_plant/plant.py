@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from mavts_controller.nmpc_solver import BufferedCall
+from mavts_controller.solver_cache import BufferedCall
 from mavts_plant.actuator import ActuatorParams, discretise
 from mavts_plant.disturbance import DisturbanceBounds, DisturbanceSample, disturbance_vector_size
 from mavts_plant.flight_controller import (FlightControllerParams, attitude_torque_sx, mix_to_rotor_speed,
