@@ -26,6 +26,7 @@ import pytest
 
 from mavts_plant.hil_graph import (CanChoice, GraphSettings, VIRTUAL, VIRTUAL_CHANNEL, executables, graph_nodes,
                                    parse_can)
+from mavts_plant.realtime import CONTROL_PATH_EXECUTABLES
 
 REPO = Path(__file__).resolve().parent.parent
 STANDIN = REPO / "test" / "support" / "hil_standin.py"
@@ -127,6 +128,9 @@ def wait_for(predicate, timeout_s: float, what: str) -> None:
     (["--duration", "0"], "--duration"),
     (["--namespace", "mavts"], "--namespace"),
     (["--step-timeout", "0.5"], "--step-timeout"),
+    (["--realtime-priority", "0"], "--realtime-priority"),
+    (["--realtime-priority", "100"], "--realtime-priority"),
+    (["--realtime-priority", "fast"], "--realtime-priority"),
 ])
 def test_bad_input_exits_2_before_starting(tmp_path: Path, args: list[str], message: str) -> None:
     out = tmp_path / "run"
@@ -196,6 +200,10 @@ def test_launch_file_builds_the_same_graph(tmp_path: Path, monkeypatch: pytest.M
     assert launched == executables(parse_can(can))
     assert all(n.kwargs["namespace"] == "/mavts" for n in nodes)
     assert all(n.kwargs["on_exit"].kind == "Shutdown" for n in nodes), "any exit must end the launch"
+    assert all(n.kwargs["prefix"] is None for n in nodes), "default: no real-time prefix (chrt needs CAP_SYS_NICE)"
+    realtime = opaque[0].kwargs["function"]({**context, "realtime_priority": "30"})
+    assert {n.kwargs["executable"]: n.kwargs["prefix"] for n in realtime if n.kwargs["prefix"]} == {
+        e: "chrt -f 30" for _, e in executables(parse_can(can)) if e in CONTROL_PATH_EXECUTABLES}
     # No ROS or launch import sneaks into the orchestrator.
     tree = ast.parse((REPO / "mavts_plant" / "mavts_plant" / "hil_cli.py").read_text())
     imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)} | \
@@ -250,6 +258,9 @@ def test_standin_flight_writes_every_result(ros_env: dict[str, str], tmp_path: P
     assert metrics["latency_ms"]["samples"] > 50 and metrics["latency_ms"]["median"] > 0.0
     assert metrics["setpoints"]["rate_hz"] > 20.0
     assert set(metrics["processes"]) == {"recorder", "plant", "swarmlink_hil", "controller", "decision", "operator"}
+    scheduling = metrics["scheduling"]  # auto: real-time control path where permitted, else said why
+    assert (scheduling["policy"], scheduling["priority"] > 0) in (("SCHED_FIFO", True), ("SCHED_OTHER", False))
+    assert scheduling["policy"] == "SCHED_FIFO" or scheduling["reason"]
     failed = {name: p["exit_code"] for name, p in metrics["processes"].items() if p["exit_code"] != 0}
     assert not failed, (failed, {name: (out / "logs" / f"{name}.log").read_text()[-2000:] for name in failed})
     for figure in ("hil_path.png", "hil_position.png", "hil_tilt.png", "hil_joint.png", "hil_thrust.png",

@@ -9,7 +9,10 @@ after landing is the normal end). Metrics and plots of the run afterwards:
 ``python -m mavts_plant.hil_metrics OUT --config ... --scenario ... --seed ... --plots``.
 
 Arguments: config, scenario, can (virtual | socketcan:vcan0), seed, out,
-namespace, takeoff_height, duration (0 = the scenario's).
+namespace, takeoff_height, duration (0 = the scenario's), realtime_priority
+(SCHED_FIFO priority of plant, controller and swarmlink through a
+``chrt -f P`` prefix, as ``scripts/mavts hil``; 0 = default scheduler, the
+launch default, since ``chrt`` fails without CAP_SYS_NICE).
 """
 from pathlib import Path
 
@@ -20,6 +23,7 @@ from launch_ros.actions import Node
 
 from mavts_plant.hil_graph import (DEFAULT_CONFIG, DEFAULT_NAMESPACE, DEFAULT_SCENARIO, DEFAULT_TAKEOFF_HEIGHT_M,
                                    build_settings, check_namespace, graph_nodes)
+from mavts_plant.realtime import Scheduling, parse_priority
 
 ARGUMENTS = (
     ("config", DEFAULT_CONFIG, "airframe name or YAML path"),
@@ -30,6 +34,7 @@ ARGUMENTS = (
     ("namespace", DEFAULT_NAMESPACE, "ROS namespace of every node"),
     ("takeoff_height", str(DEFAULT_TAKEOFF_HEIGHT_M), "take-off climb [m]"),
     ("duration", "0", "limit for reaching and holding the goal [s]; 0 = the scenario's duration_s"),
+    ("realtime_priority", "0", "SCHED_FIFO priority of the control path (1-99, needs CAP_SYS_NICE); 0 = off"),
 )
 
 
@@ -42,9 +47,15 @@ def _nodes(context, *_args, **_kwargs):
                                                     int(value["seed"]), out, float(value["takeoff_height"]),
                                                     duration if duration > 0.0 else None)
     namespace = check_namespace(value["namespace"])
+    scheduling = Scheduling(parse_priority(value["realtime_priority"]) if value["realtime_priority"] != "0" else 0)
+
+    def prefix(executable: str):
+        priority = scheduling.for_executable(executable)
+        return f"chrt -f {priority}" if priority > 0 else None
+
     return [Node(package=spec.package, executable=spec.executable, name=None if spec.name == "swarmlink_hil"
                  else spec.name, namespace=namespace, parameters=[spec.parameters], output="screen",
-                 on_exit=Shutdown(reason=f"{spec.name} exited"))
+                 prefix=prefix(spec.executable), on_exit=Shutdown(reason=f"{spec.name} exited"))
             for spec in graph_nodes(settings)]
 
 

@@ -53,13 +53,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--duration", type=float, default=None, help="flight limit [s] (default: scenario's)")
     parser.add_argument("--out", type=Path, default=None, help="keep the run in DIR (default: a temporary dir)")
+    parser.add_argument("--realtime-priority", default="auto", metavar="auto|off|P",
+                        help="passed to the HIL run (real-time control path; default auto)")
     args = parser.parse_args(argv)
 
     with tempfile.TemporaryDirectory(prefix="mavts-bench-hil-") as tmp:
         out = args.out or Path(tmp)
         command = [sys.executable, "-m", "mavts_plant.hil_cli", "--config", args.config, "--scenario",
                    args.scenario, "--can", args.can, "--seed", str(args.seed), "--out", str(out), "--no-plots",
-                   "--quiet"]
+                   "--quiet", "--realtime-priority", args.realtime_priority]
         if args.duration is not None:
             command += ["--duration", str(args.duration)]
         print(f"bench hil: {' '.join(command[2:])}", flush=True)
@@ -83,11 +85,14 @@ def main(argv: list[str] | None = None) -> int:
             print(f"    latency {part:13s} median {row['median']:7.2f} ms, p99 {row['p99']:7.2f} ms")
     for node, row in metrics["processes"].items():
         print(f"    cpu {node:16s} {row['cpu_percent']:6.1f} % ({row['cpu_s']:.1f} s over {row['wall_s']:.1f} s)")
+    scheduling = metrics.get("scheduling", {})
+    print(f"    scheduling: {scheduling.get('policy')} priority {scheduling.get('priority')} "
+          f"{scheduling.get('reason') or ''}".rstrip())
     if args.json is not None:
         payload = {"figures": {name: {"value": value, "unit": TARGETS[name][0], "target": TARGETS[name][1]}
                                for name, value in figures.items()},
                    "seed": metrics["seed"], "config": metrics["config"], "scenario": metrics["scenario"],
-                   "can": metrics["can"], "run_exit_code": code}
+                   "can": metrics["can"], "run_exit_code": code, "scheduling": metrics.get("scheduling")}
         args.json.write_text(json.dumps(payload, indent=2) + "\n")
     return 0
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import functools
 import json
 import os
 import signal
@@ -32,6 +33,7 @@ from typing import Any
 from mavts_plant.hil_graph import (CAN_LOG_FILE, DEFAULT_CONFIG, DEFAULT_NAMESPACE, DEFAULT_SCENARIO,
                                    DEFAULT_TAKEOFF_HEIGHT_M, OWN_NODE_MODULES, RECORDING_FILE, GraphSettings, NodeSpec,
                                    build_settings, check_namespace, graph_nodes)
+from mavts_plant.realtime import DEFAULT_PRIORITY, Scheduling, choose_scheduling, enter_realtime, parse_priority
 
 EXIT_OK, EXIT_FLIGHT_FAILED, EXIT_BAD_INPUT, EXIT_NODE_CRASHED, EXIT_TIMEOUT = 0, 1, 2, 3, 4
 EXIT_INTERRUPTED = 130
@@ -63,6 +65,12 @@ def _die_with_orchestrator() -> None:
         ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
     except (OSError, AttributeError):
         pass  # not Linux: the normal shutdown path still applies
+
+
+def child_setup(realtime_priority: int) -> None:
+    """``preexec_fn`` of every node: die with the orchestrator; the control path goes real-time."""
+    _die_with_orchestrator()
+    enter_realtime(realtime_priority)
 
 
 # ----------------------------------------------------------------------------- processes
@@ -138,6 +146,7 @@ class Graph:
     env: dict[str, str]
     logs_dir: Path
     namespace: str
+    scheduling: Scheduling = Scheduling(0)
     children: list[Child] = field(default_factory=list)
 
     def start(self, spec: NodeSpec) -> Child:
@@ -148,7 +157,8 @@ class Graph:
             log.flush()
             popen = subprocess.Popen(command, env=self.env, stdout=log, stderr=subprocess.STDOUT,
                                      stdin=subprocess.DEVNULL, start_new_session=True,
-                                     preexec_fn=_die_with_orchestrator)
+                                     preexec_fn=functools.partial(
+                                         child_setup, self.scheduling.for_executable(spec.executable)))
         child = Child(spec, popen, log_path, time.monotonic())
         self.children.append(child)
         return child
@@ -377,6 +387,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"limit of the take-off and of the landing [s] (default {GraphSettings.step_timeout_s:g})")
     parser.add_argument("--raw-frames", action="store_true",
                         help="publish every CAN frame on swarmlink/can_frames (debugging; recorded too, heavy)")
+    parser.add_argument("--realtime-priority", default="auto", metavar="auto|off|P",
+                        help="SCHED_FIFO priority of the control path (plant, controller, swarmlink); "
+                             f"auto (default): {DEFAULT_PRIORITY} if permitted, else the default scheduler")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
     return parser
@@ -392,11 +405,12 @@ def main(argv: list[str] | None = None) -> int:
                                                       args.raw_frames)
         if out.exists() and not out.is_dir():
             raise ValueError(f"--out {args.out} exists and is not a directory")
+        scheduling = choose_scheduling(parse_priority(args.realtime_priority))
         if settings.can.interface == "socketcan" and not Path(f"/sys/class/net/{settings.can.channel}").exists():
             raise ValueError(f"--can {args.can}: interface {settings.can.channel} does not exist (create it: "
                              f"sudo ip link add dev {settings.can.channel} type vcan && "
                              f"sudo ip link set up {settings.can.channel})")
-    except ValueError as error:
+    except (ValueError, PermissionError) as error:
         print(f"mavts hil: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
 
@@ -419,9 +433,10 @@ def main(argv: list[str] | None = None) -> int:
     progress.say(f"{args.config} / {realised.scenario.name} (seed {args.seed}) on CAN {settings.can.label}, "
                  f"namespace {namespace}, "
                  f"ROS_DOMAIN_ID {domain_id}; output in {out}")
+    progress.say(f"scheduling: {scheduling.describe()}")
     interrupt = Interrupt()
     previous = {s: signal.signal(s, interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
-    graph = Graph(env=env, logs_dir=logs, namespace=namespace)
+    graph = Graph(env=env, logs_dir=logs, namespace=namespace, scheduling=scheduling)
     wall_start = time.monotonic()
     try:
         time_limit_s = GRAPH_TIMEOUT_S + 2.0 * settings.step_timeout_s + settings.flight_timeout_s + RUN_MARGIN_S
@@ -466,6 +481,7 @@ def write_results(out: Path, outcome: RunOutcome, graph: Graph, settings: GraphS
         "disturbance": dict(realised.scenario.disturbance.__dict__),
         "goal_position_m": realised.goal_position_m.tolist(),
         "processes": graph.cpu_table(),
+        "scheduling": graph.scheduling.as_dict(),
         "max_node_cpu_percent": max((p["cpu_percent"] for n, p in graph.cpu_table().items()), default=None),
         "wall_time_s": wall_s,
     }
