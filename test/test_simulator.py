@@ -231,3 +231,21 @@ def test_attitude_tracking_metrics_measure_lemma_3(airframe):
     n, T_m = s.thrust_cmd_N.shape[1], airframe.vehicle.max_thrust_N
     assert tracking["delta_R_equivalent_force"] == pytest.approx(T_1 * chord / (n * T_m), rel=1e-9)
     assert tracking["torque_error_max_Nm"] > 0.0
+
+
+def test_offline_controller_sees_the_scenario_like_the_hil_node():
+    """One conversion for both: the scenario's band, rate bound and L_c, and a wrench set for that band."""
+    from mavts_controller.airframe import load_airframe
+    from mavts_controller.controller_setup import airframe_with_state_limits
+    from mavts_plant.controllers import airframe_for_scenario, build_controller
+
+    prototype = load_airframe("prototype_3quad")
+    realised = load_scenario("hil_demo").realise(0)
+    offline = airframe_for_scenario(prototype, realised)
+    cons = realised.scenario.constraints
+    hil = airframe_with_state_limits(prototype, cons.load_tilt_cos, cons.angular_rate_max_rad_s, cons.joint_cos_min)
+    assert (offline.limits, offline.wrench_set, offline.joint_cos_min) == (hil.limits, hil.wrench_set, hil.joint_cos_min)
+    assert (offline.wrench_set.hover_tilt_cos_min, offline.wrench_set.hover_tilt_cos_max) == (0.95, 1.0)
+    _core_controller_or_skip("tube_mpc")
+    controller = build_controller("tube_mpc", prototype, realised)  # refused before: wrench set for [0.8, 0.85]
+    assert controller.airframe.limits.tilt_cos_min == 0.95

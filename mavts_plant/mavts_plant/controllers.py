@@ -5,7 +5,6 @@ this module maps a scenario's obstacles and constraints onto each controller's c
 """
 from __future__ import annotations
 
-from dataclasses import replace
 from typing import Any
 
 from mavts_plant.scenario import RealisedScenario
@@ -53,13 +52,14 @@ def airframe_for_scenario(airframe: Any, realised: RealisedScenario) -> Any:
 
     The scenario file is where the tilt band (PAPER-NOTES 1), the joint range L_c and
     the rate bound of a study are stated; the controller must see the same numbers
-    the monitors check.
+    the monitors check. Same conversion as the HIL controller node's (its wrench set
+    is chosen for the scenario's band too).
     """
+    from mavts_controller.controller_setup import airframe_with_state_limits
+
     cons = realised.scenario.constraints
-    lo, hi = cons.load_tilt_cos
-    limits = replace(airframe.limits, tilt_cos_min=lo, tilt_cos_max=hi,
-                     omega_max_rad_s=cons.angular_rate_max_rad_s)
-    return replace(airframe, limits=limits, joint_cos_min=cons.joint_cos_min)
+    return airframe_with_state_limits(airframe, cons.load_tilt_cos, cons.angular_rate_max_rad_s,
+                                      cons.joint_cos_min)
 
 
 def check_start_and_goal(controller: Any, realised: RealisedScenario) -> None:
