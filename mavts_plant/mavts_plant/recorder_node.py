@@ -26,12 +26,11 @@ import sys
 import time
 from pathlib import Path
 
-import rclpy
 from mcap.writer import CompressionType, Writer
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from mavts_controller.node_params import ParameterError, ParamSpec, declare_parameters, spin_until_stopped
+from mavts_controller.node_params import ParameterError, ParamSpec, declare_parameters, run_nodes
 
 DEFINITION_SEPARATOR = "=" * 80
 PRIMITIVE_TYPES = frozenset({"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16",
@@ -237,22 +236,15 @@ class RecorderNode(Node):
         self.get_logger().info(f"recording closed: {sum(self._counts.values())} messages, "
                                f"{len(self._counts)} topics in {self._path}")
 
+    def destroy_node(self) -> None:
+        try:
+            self.finish()  # however the node stops, the MCAP gets its summary
+        finally:
+            super().destroy_node()
+
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    try:
-        node = RecorderNode()
-    except ParameterError as error:
-        rclpy.logging.get_logger("recorder").fatal(f"bad parameter: {error}")
-        rclpy.try_shutdown()
-        return 2
-    try:
-        spin_until_stopped(lambda: rclpy.spin(node), node.get_logger())
-    finally:
-        node.finish()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_nodes([RecorderNode], "recorder", args)
 
 
 if __name__ == "__main__":

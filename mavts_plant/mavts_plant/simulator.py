@@ -299,12 +299,7 @@ def simulate(airframe: Any, scenario: Scenario, settings: SimulationSettings, co
                                    "flapping_rad_per_m_s": settings.flapping_rad_per_m_s,
                                    "final_adaptive_estimates_rad_s2": plant.adaptive_estimates().tolist()},
                             joint_offsets_m=np.array(model.rigid_body.l_m),
-                            attitude_tracking_delta_R=_configured_delta_R(airframe))
-
-
-def _configured_delta_R(airframe: Any) -> float | None:
-    bounds = getattr(airframe, "disturbance_bounds", None)
-    return None if bounds is None else float(bounds.attitude_tracking_delta_R)
+                            attitude_tracking_delta_R=float(airframe.disturbance_bounds.attitude_tracking_delta_R))
 
 
 def _left_bounded_region(plant: Plant, start_goal_m: np.ndarray) -> bool:

@@ -21,10 +21,9 @@ import sys
 import time
 
 import numpy as np
-import rclpy
 from rclpy.node import Node
 
-from mavts_controller.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS, spin_until_stopped
+from mavts_controller.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS, run_nodes
 from mavts_controller.so3 import exp_so3, log_so3, quaternion_from_rotation
 from mavts_msgs.msg import (ControllerStatus, LinkHealth, LinkHealthArray, LoadReference, LoadState,
                             NominalTrajectory, VehicleSetpoint, VehicleSetpointArray, VehicleTelemetry,
@@ -173,14 +172,7 @@ class StandIn(Node):
 
 def main() -> int:
     role = sys.argv[1]
-    rclpy.init(args=sys.argv[2:])
-    node = StandIn(role)
-    try:
-        spin_until_stopped(lambda: rclpy.spin(node), node.get_logger())
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_nodes([lambda: StandIn(role)], role, sys.argv[2:])
 
 
 if __name__ == "__main__":
