@@ -46,14 +46,28 @@ def cli_node(purpose: str) -> Iterator[Any]:
     from rclpy.context import Context
     from rclpy.signals import SignalHandlerOptions
 
+    from rclpy.executors import SingleThreadedExecutor
+
     context = Context()
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
     node = None
+    executor = None
     try:
         node = rclpy.create_node(f"{HIDDEN_PREFIX}ros2cli_fallback_{purpose}_{os.getpid()}",
                                  context=context, start_parameter_services=False)
+        # One executor for the node's life (node.executor is a weak
+        # reference; this name keeps it alive), shut down explicitly below.
+        # Without shutdown(), an executor interrupted by Ctrl-C lives on in
+        # the traceback until interpreter exit; its SIGINT guard condition
+        # may then be finalised first, and Executor.__del__ destroys it a
+        # second time: rclpy prints an InvalidHandle traceback (seen once in
+        # CI after Ctrl-C in ``topic hz``).
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
         yield node
     finally:
+        if executor is not None:
+            executor.shutdown(timeout_sec=0.0)
         if node is not None:
             node.destroy_node()
         context.try_shutdown()
@@ -69,21 +83,17 @@ def spin_for(node: Any, duration_s: float,
         The last value of ``until()`` (True when it was met), True when no
         predicate was given.
     """
-    from rclpy.executors import SingleThreadedExecutor
-
+    executor = node.executor
+    if executor is None:
+        raise ValueError(f"node {node.get_name()!r} has no executor: make it with cli_node()")
     deadline = time.monotonic() + max(duration_s, 0.0)
-    executor = SingleThreadedExecutor(context=node.context)
-    executor.add_node(node)
-    try:
-        while True:
-            if until is not None and until():
-                return True
-            remaining = deadline - time.monotonic()
-            if remaining <= 0.0:
-                return until is None
-            executor.spin_once(timeout_sec=min(SPIN_SLICE_S, remaining))
-    finally:
-        executor.remove_node(node)
+    while True:
+        if until is not None and until():
+            return True
+        remaining = deadline - time.monotonic()
+        if remaining <= 0.0:
+            return until is None
+        executor.spin_once(timeout_sec=min(SPIN_SLICE_S, remaining))
 
 
 def settle_graph(node: Any, spin_time_s: float) -> None:
