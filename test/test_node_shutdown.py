@@ -4,6 +4,12 @@ rclpy's signal handler shuts the context down from its own thread; a callback
 running at that moment fails in ``publish`` ("publisher's context is invalid").
 Before ``spin_until_stopped`` such a stop exited 1, and the HIL run reported a
 node failure after a good flight.
+
+Ctrl-C must not cut a callback short either: Python's own SIGINT handler
+raised KeyboardInterrupt wherever the main thread was; inside the
+recorder's mcap ``add_message`` that leaves the file unreadable (one HIL
+benchmark run ended without metrics so). A first Ctrl-C now only stops the executor between
+callbacks; a second one still interrupts a stuck node.
 """
 from __future__ import annotations
 
@@ -38,6 +44,53 @@ def test_a_signal_during_a_publishing_callback_exits_0(ros_env: dict[str, str], 
             process.wait()
     assert process.returncode == 0, output
     assert "Traceback" not in output, output
+
+
+def start_record_writer(ros_env: dict[str, str], out: Path, *extra: str) -> subprocess.Popen:
+    process = subprocess.Popen([sys.executable, str(SUPPORT / "record_writer.py"), str(out), *extra], env=ros_env,
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    first_line = process.stdout.readline()
+    if first_line.strip() != "ready":
+        process.kill()
+        pytest.fail(f"record_writer did not start: {first_line}{process.communicate()[0]}")
+    return process
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("delay_s", [0.105, 0.213, 0.337])
+def test_ctrl_c_lets_the_running_callback_finish_its_record(ros_env: dict[str, str], tmp_path: Path,
+                                                            delay_s: float) -> None:
+    out = tmp_path / "records.txt"
+    process = start_record_writer(ros_env, out)
+    try:
+        time.sleep(delay_s)  # the callback computes ~100 % of the time: the signal lands inside one
+        process.send_signal(signal.SIGINT)
+        output, _ = process.communicate(timeout=STOP_TIMEOUT_S)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    assert process.returncode == 0, output
+    lines = out.read_text().splitlines()
+    assert lines[-1] == "closed", lines[-3:]
+    assert len(lines) >= 2 and set(lines[:-1]) == {"begin end"}, [line for line in lines if line != "begin end"]
+
+
+@pytest.mark.ros
+def test_a_second_ctrl_c_stops_a_stuck_callback(ros_env: dict[str, str], tmp_path: Path) -> None:
+    process = start_record_writer(ros_env, tmp_path / "records.txt", "--hang")
+    try:
+        time.sleep(0.2)
+        process.send_signal(signal.SIGINT)
+        with pytest.raises(subprocess.TimeoutExpired):
+            process.wait(timeout=1.0)  # the first one waits for the callback, which never returns
+        process.send_signal(signal.SIGINT)
+        output, _ = process.communicate(timeout=STOP_TIMEOUT_S)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    assert process.returncode == 0, output
 
 
 def test_an_error_while_the_context_is_alive_still_propagates() -> None:

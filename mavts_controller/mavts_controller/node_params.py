@@ -9,6 +9,8 @@ of range at start-up is refused with the parameter's name, value and bound
 from __future__ import annotations
 
 import math
+import signal
+import threading
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
@@ -127,12 +129,38 @@ def spin_until_stopped(spin: Callable[[], Any], logger: Any, context: Context | 
         return True
 
 
+def let_callbacks_finish_on_ctrl_c() -> None:
+    """Make a first Ctrl-C stop the executor between callbacks, not inside one.
+
+    Call before ``rclpy.init``. rclpy's C signal handler shuts the context
+    down (which stops ``spin``) and then chains to Python's, which by default
+    raises KeyboardInterrupt wherever the main thread is: halfway through a
+    callback's file write, for instance (inside mcap's ``add_message`` it
+    leaves the recorder's file unreadable; one HIL run lost its metrics so). Python's handler becomes this one: the
+    first SIGINT does nothing more than rclpy's shutdown, so the running
+    callback completes; a second SIGINT raises KeyboardInterrupt, for a
+    callback that never returns. SIGTERM is not chained by rclpy and needs
+    nothing. No effect outside the main thread (signals are handled there only).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return
+    received = {"count": 0}
+
+    def on_sigint(_signum: int, _frame: Any) -> None:
+        received["count"] += 1
+        if received["count"] > 1:
+            raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, on_sigint)
+
+
 def run_nodes(node_factories: Sequence[Callable[[], Node]], name: str, args: list[str] | None = None) -> int:
     """The ``main`` of every MAVTS executable: build the nodes, spin them in one executor.
 
     Returns 0 after a clean shutdown (Ctrl-C or an external shutdown) and 2
     when a node refuses its parameters (the message names the parameter).
     """
+    let_callbacks_finish_on_ctrl_c()
     rclpy.init(args=args)
     nodes: list[Node] = []
     try:

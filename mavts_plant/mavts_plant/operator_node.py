@@ -33,7 +33,8 @@ from rclpy.task import Future
 from std_msgs.msg import String
 
 from mavts_controller.node_params import (COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS, OPERATOR_QOS, ParameterError,
-                                          ParamSpec, declare_parameters, spin_until_stopped)
+                                          ParamSpec, declare_parameters, let_callbacks_finish_on_ctrl_c,
+                                          spin_until_stopped)
 from mavts_controller.so3 import exp_so3, log_so3, quaternion_from_rotation, rotation_from_quaternion
 from mavts_msgs.msg import ControllerStatus, FlightMode, LinkHealthArray, LoadReference, LoadState
 from mavts_msgs.srv import SetMode
@@ -297,6 +298,7 @@ class OperatorNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    let_callbacks_finish_on_ctrl_c()
     rclpy.init(args=args)
     try:
         node = OperatorNode()
