@@ -257,6 +257,15 @@ def test_open_bus_configuration(tmp_path: Path) -> None:
         LoadLink(bus=sender).send_tick(setpoints((1,)), 0.0)
         assert receiver.recv(timeout=1.0) is not None
     assert len(list(can.ASCReader(str(log)))) == 3
+    # candump: the frames we send are labelled with our channel, not python-can's default "vcan0".
+    candump = tmp_path / "capture.log"
+    with open_bus(BusConfig(channel="swarmlink-candump", log_path=str(candump))) as sender, \
+            open_bus(BusConfig(channel="swarmlink-candump")) as receiver:
+        LoadLink(bus=sender).send_tick(setpoints((1,)), 0.0)
+        assert receiver.recv(timeout=1.0) is not None
+    logged = list(can.CanutilsLogReader(str(candump)))
+    assert len(logged) == 3 and {m.channel for m in logged} == {"swarmlink-candump"}
+    assert not any(m.is_rx for m in logged)
 
 
 @pytest.mark.vcan

@@ -1,6 +1,7 @@
 """swarmlink + vehicle_bridge composed (swarmlink_hil) as a process, over the virtual bus."""
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import pytest
@@ -11,6 +12,7 @@ rclpy = pytest.importorskip("rclpy", reason="rclpy comes with the ROS environmen
 from mavts_msgs.msg import (FlightMode, LinkHealthArray, LoadReference, VehicleSetpoint,  # noqa: E402
                             VehicleSetpointArray, VehicleTelemetry, VehicleTelemetryArray)
 from mavts_controller.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS  # noqa: E402
+from mavts_swarmlink.decode_cli import decode  # noqa: E402
 from ros_harness import client_node, installed_executable, node_process, spin_until  # noqa: E402
 
 TIMEOUT_S = 20.0
@@ -90,5 +92,12 @@ def test_setpoints_cross_the_bus_and_silence_triggers_failsafe(ros_env: dict[str
         assert all(s.thrust_n < t for s, t in zip(last, (11.0, 12.0, 13.0)))
         assert all(abs(s.attitude.w - 1.0) < 1e-3 for s in last)
     assert process.returncode is not None
-    text = can_log.read_text()
-    assert text.count("test_swarmlink_nodes") > 100, "the candump log holds the traffic"
+    lines = can_log.read_text().splitlines()
+    # Both directions, every frame labelled with the bus's channel (sent frames
+    # once carried python-can's default "vcan0"), all of it decodable.
+    assert all(line.split()[1] == "test_swarmlink_nodes" for line in lines), \
+        [line for line in lines if "test_swarmlink_nodes" not in line][:3]
+    sent, received = sum(line.endswith(" T") for line in lines), sum(line.endswith(" R") for line in lines)
+    assert sent >= 8 and received >= 10, (sent, received)  # >= 2 ticks of 4 frames; telemetry + heartbeats
+    counts = decode(can_log, io.StringIO(), quiet=True)
+    assert counts["decoded"] == len(lines) and counts["incomplete_groups"] == 0, counts

@@ -65,26 +65,37 @@ def socketcan_available(channel: str = "vcan0") -> bool:
 
 
 class LoggedBus:
-    """A bus proxy that writes every sent and received frame with a python-can writer."""
+    """A bus proxy that writes every sent and received frame with a python-can writer.
 
-    def __init__(self, bus: can.BusABC, log_path: str | Path) -> None:
+    Every logged frame carries ``channel`` (the configured channel name):
+    frames we send have none of their own, and python-can's candump writer
+    would label them with its default, ``vcan0``, whatever the bus.
+    """
+
+    def __init__(self, bus: can.BusABC, log_path: str | Path, channel: str) -> None:
         self.bus = bus
+        self.channel = channel
         self.writer = can.Logger(str(log_path))
         self.channel_info = getattr(bus, "channel_info", "")
 
     def send(self, message: can.Message, timeout: float | None = None) -> None:
         self.bus.send(message, timeout)
-        logged = can.Message(timestamp=time.time(), arbitration_id=message.arbitration_id,
-                             is_extended_id=message.is_extended_id, is_remote_frame=message.is_remote_frame,
-                             is_error_frame=message.is_error_frame, is_fd=message.is_fd, dlc=message.dlc,
-                             data=message.data, is_rx=False, channel=message.channel)
-        self.writer.on_message_received(logged)
+        self.writer.on_message_received(self._for_log(message, is_rx=False, timestamp=time.time()))
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         message = self.bus.recv(timeout)
         if message is not None:
-            self.writer.on_message_received(message)
+            logged = message if message.channel is not None else \
+                self._for_log(message, is_rx=True, timestamp=message.timestamp)
+            self.writer.on_message_received(logged)
         return message
+
+    def _for_log(self, message: can.Message, is_rx: bool, timestamp: float) -> can.Message:
+        return can.Message(timestamp=timestamp, arbitration_id=message.arbitration_id,
+                           is_extended_id=message.is_extended_id, is_remote_frame=message.is_remote_frame,
+                           is_error_frame=message.is_error_frame, is_fd=message.is_fd, dlc=message.dlc,
+                           data=message.data, is_rx=is_rx,
+                           channel=message.channel if message.channel is not None else self.channel)
 
     def shutdown(self) -> None:
         try:
@@ -117,5 +128,5 @@ def open_bus(config: BusConfig = BusConfig()) -> can.BusABC | LoggedBus:
     bus = can.Bus(interface=config.interface, channel=config.channel,
                   receive_own_messages=config.receive_own_messages, **kwargs)
     if config.log_path:
-        return LoggedBus(bus, config.log_path)
+        return LoggedBus(bus, config.log_path, config.channel)
     return bus
