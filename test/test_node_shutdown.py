@@ -17,6 +17,8 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -26,34 +28,31 @@ READY_TIMEOUT_S = 30.0
 STOP_TIMEOUT_S = 20.0
 
 
-@pytest.mark.ros
-@pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM, signal.SIGINT])
-def test_a_signal_during_a_publishing_callback_exits_0(ros_env: dict[str, str], stop_signal: int) -> None:
-    process = subprocess.Popen([sys.executable, str(SUPPORT / "busy_publisher.py")], env=ros_env,
+@contextmanager
+def helper_process(ros_env: dict[str, str], script: str, *args: str) -> Iterator[subprocess.Popen]:
+    """Start a test/support script; yield it once it printed ``ready``; kill it if it outlives the test."""
+    process = subprocess.Popen([sys.executable, str(SUPPORT / script), *args], env=ros_env,
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         deadline = time.monotonic() + READY_TIMEOUT_S
         first_line = process.stdout.readline()
         assert first_line.strip() == "ready" and time.monotonic() < deadline, first_line
-        time.sleep(0.3)  # several bursts in: the signal lands inside one of them
-        process.send_signal(stop_signal)
-        output, _ = process.communicate(timeout=STOP_TIMEOUT_S)
+        yield process
     finally:
         if process.poll() is None:
             process.kill()
             process.wait()
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM, signal.SIGINT])
+def test_a_signal_during_a_publishing_callback_exits_0(ros_env: dict[str, str], stop_signal: int) -> None:
+    with helper_process(ros_env, "busy_publisher.py") as process:
+        time.sleep(0.3)  # several bursts in: the signal lands inside one of them
+        process.send_signal(stop_signal)
+        output, _ = process.communicate(timeout=STOP_TIMEOUT_S)
     assert process.returncode == 0, output
     assert "Traceback" not in output, output
-
-
-def start_record_writer(ros_env: dict[str, str], out: Path, *extra: str) -> subprocess.Popen:
-    process = subprocess.Popen([sys.executable, str(SUPPORT / "record_writer.py"), str(out), *extra], env=ros_env,
-                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    first_line = process.stdout.readline()
-    if first_line.strip() != "ready":
-        process.kill()
-        pytest.fail(f"record_writer did not start: {first_line}{process.communicate()[0]}")
-    return process
 
 
 @pytest.mark.ros
@@ -61,15 +60,10 @@ def start_record_writer(ros_env: dict[str, str], out: Path, *extra: str) -> subp
 def test_ctrl_c_lets_the_running_callback_finish_its_record(ros_env: dict[str, str], tmp_path: Path,
                                                             delay_s: float) -> None:
     out = tmp_path / "records.txt"
-    process = start_record_writer(ros_env, out)
-    try:
+    with helper_process(ros_env, "record_writer.py", str(out)) as process:
         time.sleep(delay_s)  # the callback computes ~100 % of the time: the signal lands inside one
         process.send_signal(signal.SIGINT)
         output, _ = process.communicate(timeout=STOP_TIMEOUT_S)
-    finally:
-        if process.poll() is None:
-            process.kill()
-            process.wait()
     assert process.returncode == 0, output
     lines = out.read_text().splitlines()
     assert lines[-1] == "closed", lines[-3:]
@@ -78,18 +72,13 @@ def test_ctrl_c_lets_the_running_callback_finish_its_record(ros_env: dict[str, s
 
 @pytest.mark.ros
 def test_a_second_ctrl_c_stops_a_stuck_callback(ros_env: dict[str, str], tmp_path: Path) -> None:
-    process = start_record_writer(ros_env, tmp_path / "records.txt", "--hang")
-    try:
+    with helper_process(ros_env, "record_writer.py", str(tmp_path / "records.txt"), "--hang") as process:
         time.sleep(0.2)
         process.send_signal(signal.SIGINT)
         with pytest.raises(subprocess.TimeoutExpired):
             process.wait(timeout=1.0)  # the first one waits for the callback, which never returns
         process.send_signal(signal.SIGINT)
         output, _ = process.communicate(timeout=STOP_TIMEOUT_S)
-    finally:
-        if process.poll() is None:
-            process.kill()
-            process.wait()
     assert process.returncode == 0, output
 
 
