@@ -53,3 +53,19 @@ def test_a_control_path_child_runs_under_sched_fifo() -> None:
     out = subprocess.run([sys.executable, "-c", PRINT_POLICY], capture_output=True, text=True, timeout=30,
                          preexec_fn=functools.partial(child_setup, 0), check=True)
     assert out.stdout.split() == [str(os.SCHED_OTHER), "0"]
+
+
+YIELD = ("import os; from mavts_controller.mpc_worker import yield_to_the_feedback_path as y; "
+         "r = y(); print(r, os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)")
+
+
+def test_the_mpc_worker_runs_below_the_control_path() -> None:
+    """Rate-monotonic: the 10 Hz planner one SCHED_FIFO priority below the 100 Hz feedback path."""
+    out = subprocess.run([sys.executable, "-c", YIELD], capture_output=True, text=True, timeout=30, check=True)
+    assert out.stdout.split() == ["None", str(os.SCHED_OTHER), "0"]  # not real-time: left alone
+    if not fifo_permitted():
+        pytest.skip("SCHED_FIFO is not permitted here (no CAP_SYS_NICE / RLIMIT_RTPRIO)")
+    for parent, expected in ((25, [str(24), str(os.SCHED_FIFO), "24"]), (1, ["0", str(os.SCHED_OTHER), "0"])):
+        out = subprocess.run([sys.executable, "-c", YIELD], capture_output=True, text=True, timeout=30,
+                             preexec_fn=functools.partial(child_setup, parent), check=True)
+        assert out.stdout.split() == expected, (parent, out.stdout, out.stderr)

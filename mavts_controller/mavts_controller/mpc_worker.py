@@ -15,6 +15,7 @@ previous solution" fallback, then the terminal laws past its horizon).
 from __future__ import annotations
 
 import multiprocessing
+import os
 import queue
 import signal
 import traceback
@@ -47,10 +48,32 @@ class MpcResult:
     error: str = ""
 
 
+def yield_to_the_feedback_path() -> int | None:
+    """Under SCHED_FIFO, drop this process one priority below its parent's.
+
+    Rate-monotonic order: the 100 Hz feedback path (plant -> controller ->
+    Swarmlink) must be able to preempt the 10 Hz planner. At equal
+    SCHED_FIFO priority a solve (1.5-6 ms) keeps its core while a
+    control-path process that wakes up waits for a free one. (On the 2-core
+    test machine the HIL jitter did not change measurably: docs/hil.md.)
+    Lowering one's own priority needs no privilege. Returns the new priority
+    (0: SCHED_OTHER), None when the process was not real-time.
+    """
+    if not hasattr(os, "sched_getscheduler") or os.sched_getscheduler(0) != os.SCHED_FIFO:
+        return None
+    priority = os.sched_getparam(0).sched_priority
+    if priority > 1:
+        os.sched_setparam(0, os.sched_param(priority - 1))
+        return priority - 1
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    return 0
+
+
 def _serve(spec: ControllerSpec, requests, results) -> None:
     # Ctrl-C reaches the whole process group; the parent node stops the worker
     # through its queue (or the worker ends with its parent: daemon process).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    yield_to_the_feedback_path()
     try:
         controller = build_tube_mpc(spec)
     except Exception as error:  # reported to the parent, which refuses to start
