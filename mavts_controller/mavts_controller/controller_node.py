@@ -116,6 +116,7 @@ class ControllerNode(Node):
         self._needs_reset = True
         self._next_sample_s = 0.0
         self._tick = 0
+        self._nominal_to_publish: tuple[float, object] | None = None  # (t_k [s], NominalPlan) adopted, not yet published
         self._solves = self._failures = 0
         self._fallback, self._fallback_reason = "none", ""
         self._diagnostics = None
@@ -174,6 +175,13 @@ class ControllerNode(Node):
 
     # ----------------------------------------------------------------- control
     def _on_feedback(self) -> None:
+        self._feedback_tick()
+        # After the setpoints: building the NominalTrajectory message takes
+        # 1.0 ms median, 2.3 ms max (measured in a HIL run); published before
+        # them, it delayed every tenth setpoint tick by that much.
+        self._publish_adopted_nominal()
+
+    def _feedback_tick(self) -> None:
         now = self._now_s()
         self._adopt_results()
         if self._state is None or now - self._state_time_s > self._state_timeout_s:
@@ -227,9 +235,15 @@ class ControllerNode(Node):
                 self._failures += 1
             self._fallback = solution.fallback
             self._fallback_reason = "" if solution.fallback == "none" else solution.status
-            self._nominal_pub.publish(nominal_to_msg(
-                seconds_to_time(time.time() - (self._now_s() - result.t_s)), self._controller.sample_s,
-                result.plan.states, result.plan.inputs, self._controller.tube))
+            self._nominal_to_publish = (result.t_s, result.plan)
+
+    def _publish_adopted_nominal(self) -> None:
+        if self._nominal_to_publish is None:
+            return
+        (t_s, plan), self._nominal_to_publish = self._nominal_to_publish, None
+        self._nominal_pub.publish(nominal_to_msg(
+            seconds_to_time(time.time() - (self._now_s() - t_s)), self._controller.sample_s,
+            plan.states, plan.inputs, self._controller.tube))
 
     def _publish(self, commands: list[VehicleCommand]) -> None:
         self._tick += 1
