@@ -16,6 +16,7 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
+import textwrap
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -80,6 +81,51 @@ def test_a_second_ctrl_c_stops_a_stuck_callback(ros_env: dict[str, str], tmp_pat
         process.send_signal(signal.SIGINT)
         output, _ = process.communicate(timeout=STOP_TIMEOUT_S)
     assert process.returncode == 0, output
+
+
+CTRL_C_IN_SPIN = textwrap.dedent("""\
+    import sys
+    from mavts_ros2_fallback import graph
+
+    spins = [0]
+
+    def interrupt_on_third_spin():
+        spins[0] += 1
+        if spins[0] == 3:
+            raise KeyboardInterrupt
+        return False
+
+    executors = []
+    try:
+        with graph.cli_node("ctrl_c_test") as node:
+            for _ in range(2):
+                graph.spin_for(node, 0.02)
+                executors.append(node.executor)
+            graph.spin_for(node, 10.0, until=interrupt_on_third_spin)
+    except KeyboardInterrupt as interrupted:
+        # Keep the traceback (and the interrupted frames) alive until exit,
+        # as an uncaught Ctrl-C would.
+        sys.last_exc = interrupted
+    print("same executor:", executors[0] is executors[1])
+    print("sigint guard released:", executors[0]._sigint_gc is None)
+    """)
+
+
+@pytest.mark.ros
+def test_ctrl_c_inside_spin_releases_the_executor_before_exit(ros_env: dict[str, str], tmp_path: Path) -> None:
+    """One executor per CLI node, shut down on the way out: nothing for Executor.__del__ to destroy twice.
+
+    (CI once printed an InvalidHandle traceback from Executor.__del__ after
+    Ctrl-C in ``topic hz``: the interrupted executor outlived the context.)
+    """
+    script = tmp_path / "ctrl_c_in_spin.py"
+    script.write_text(CTRL_C_IN_SPIN)
+    result = subprocess.run([sys.executable, str(script)], env=ros_env, capture_output=True, text=True,
+                            timeout=STOP_TIMEOUT_S)
+    assert result.returncode == 0, result.stderr
+    assert "same executor: True" in result.stdout, result.stdout
+    assert "sigint guard released: True" in result.stdout, result.stdout
+    assert "Traceback" not in result.stderr and "Exception ignored" not in result.stderr, result.stderr
 
 
 def test_an_error_while_the_context_is_alive_still_propagates() -> None:
