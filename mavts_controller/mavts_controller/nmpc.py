@@ -314,7 +314,6 @@ class NominalMpc:
         cold = candidate is None
         if cold:
             self._entry = TiltEntry.start(float(nm.rotation_of(x0)[2, 2]), t_s, self.constraints)
-        if cold:
             xs, us = self._rollout(x0, p_d, R_d, N)
             guess = self._pack(xs, us, None)
         else:

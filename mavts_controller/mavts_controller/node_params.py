@@ -179,7 +179,7 @@ def run_nodes(node_factories: Sequence[Callable[[], Node]], name: str, args: lis
         spin_until_stopped(executor.spin, nodes[0].get_logger())
     finally:
         # Release the executor's guard conditions before the context goes
-        # (see mavts_ros2_fallback.graph.spin_for: otherwise __del__ may raise).
+        # (see mavts_ros2_fallback.graph.cli_node: otherwise __del__ may raise).
         executor.shutdown(timeout_sec=0.0)
         for node in nodes:
             node.destroy_node()

@@ -365,14 +365,17 @@ class Plant:
     def angular_velocity_rad_s(self) -> np.ndarray:
         return self._x[15:18].copy()
 
+    def _vehicle_blocks(self) -> np.ndarray:
+        """(n, 12) view of the vehicles' part of the state: R_i row-major (9), then omega_i (3)."""
+        return self._x[18:18 + 12 * self.n].reshape(self.n, 12)
+
     def vehicle_rotations(self) -> np.ndarray:
         """(n, 3, 3) R_i ({O_i} -> {E})."""
-        blocks = self._x[18:18 + 12 * self.n].reshape(self.n, 12)
-        return blocks[:, :9].reshape(self.n, 3, 3).copy()
+        return self._vehicle_blocks()[:, :9].reshape(self.n, 3, 3).copy()
 
     def vehicle_rates(self) -> np.ndarray:
         """(n, 3) omega_i [rad/s; {O_i}]."""
-        return self._x[18:18 + 12 * self.n].reshape(self.n, 12)[:, 9:12].copy()
+        return self._vehicle_blocks()[:, 9:12].copy()
 
     def rotor_speeds_rad_s(self) -> np.ndarray:
         """(n, 4) actual rotor speeds."""
@@ -397,7 +400,7 @@ class Plant:
 
     def vehicle_states(self) -> list:
         from mavts_controller.state import VehicleState
-        blocks = self._x[18:18 + 12 * self.n].reshape(self.n, 12)  # views: batch copies them
+        blocks = self._vehicle_blocks()  # views: batch copies them
         return VehicleState.batch(blocks[:, :9].reshape(self.n, 3, 3), blocks[:, 9:12], self.vehicle_thrusts_N())
 
 
