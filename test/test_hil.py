@@ -26,7 +26,7 @@ import pytest
 
 from mavts_plant.hil_graph import (CanChoice, GraphSettings, VIRTUAL, VIRTUAL_CHANNEL, executables, graph_nodes,
                                    parse_can)
-from mavts_plant.realtime import CONTROL_PATH_EXECUTABLES
+from mavts_plant.realtime import CONTROL_PATH_EXECUTABLES, choose_scheduling
 
 REPO = Path(__file__).resolve().parent.parent
 STANDIN = REPO / "test" / "support" / "hil_standin.py"
@@ -204,6 +204,11 @@ def test_launch_file_builds_the_same_graph(tmp_path: Path, monkeypatch: pytest.M
     realtime = opaque[0].kwargs["function"]({**context, "realtime_priority": "30"})
     assert {n.kwargs["executable"]: n.kwargs["prefix"] for n in realtime if n.kwargs["prefix"]} == {
         e: "chrt -f 30" for _, e in executables(parse_can(can)) if e in CONTROL_PATH_EXECUTABLES}
+    auto = choose_scheduling(None).priority  # as scripts/mavts hil: 20 where permitted, else none
+    prefixes = {n.kwargs["prefix"] for n in opaque[0].kwargs["function"]({**context, "realtime_priority": "auto"})}
+    assert prefixes == ({None, f"chrt -f {auto}"} if auto else {None})
+    with pytest.raises(ValueError, match="--realtime-priority"):
+        opaque[0].kwargs["function"]({**context, "realtime_priority": "fast"})
     # No ROS or launch import sneaks into the orchestrator.
     tree = ast.parse((REPO / "mavts_plant" / "mavts_plant" / "hil_cli.py").read_text())
     imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)} | \

@@ -12,7 +12,8 @@ Arguments: config, scenario, can (virtual | socketcan:vcan0), seed, out,
 namespace, takeoff_height, duration (0 = the scenario's), realtime_priority
 (SCHED_FIFO priority of plant, controller and swarmlink through a
 ``chrt -f P`` prefix, as ``scripts/mavts hil``; 0 = default scheduler, the
-launch default, since ``chrt`` fails without CAP_SYS_NICE).
+launch default, since ``chrt`` fails without CAP_SYS_NICE; ``auto`` = 20 where
+permitted).
 """
 from pathlib import Path
 
@@ -23,7 +24,7 @@ from launch_ros.actions import Node
 
 from mavts_plant.hil_graph import (DEFAULT_CONFIG, DEFAULT_NAMESPACE, DEFAULT_SCENARIO, DEFAULT_TAKEOFF_HEIGHT_M,
                                    build_settings, check_namespace, graph_nodes)
-from mavts_plant.realtime import Scheduling, parse_priority
+from mavts_plant.realtime import Scheduling, choose_scheduling, parse_priority
 
 ARGUMENTS = (
     ("config", DEFAULT_CONFIG, "airframe name or YAML path"),
@@ -34,7 +35,8 @@ ARGUMENTS = (
     ("namespace", DEFAULT_NAMESPACE, "ROS namespace of every node"),
     ("takeoff_height", str(DEFAULT_TAKEOFF_HEIGHT_M), "take-off climb [m]"),
     ("duration", "0", "limit for reaching and holding the goal [s]; 0 = the scenario's duration_s"),
-    ("realtime_priority", "0", "SCHED_FIFO priority of the control path (1-99, needs CAP_SYS_NICE); 0 = off"),
+    ("realtime_priority", "0", "SCHED_FIFO priority of the control path (1-99, needs CAP_SYS_NICE); "
+                               "auto = 20 where permitted; 0 or off = default scheduler"),
 )
 
 
@@ -47,7 +49,10 @@ def _nodes(context, *_args, **_kwargs):
                                                     int(value["seed"]), out, float(value["takeoff_height"]),
                                                     duration if duration > 0.0 else None)
     namespace = check_namespace(value["namespace"])
-    scheduling = Scheduling(parse_priority(value["realtime_priority"]) if value["realtime_priority"] != "0" else 0)
+    text = value["realtime_priority"]
+    priority = parse_priority("off" if text == "0" else text)  # ValueError naming the option and the bound
+    # auto: probe, as scripts/mavts hil does; an explicit priority goes to chrt as given
+    scheduling = choose_scheduling(None) if priority is None else Scheduling(priority)
 
     def prefix(executable: str):
         priority = scheduling.for_executable(executable)
