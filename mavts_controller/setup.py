@@ -6,10 +6,10 @@ from setuptools import find_packages, setup
 
 PACKAGE_NAME = "mavts_controller"
 
-# Executables: name -> module:function. Nodes are added here as they land.
+# Executables: name -> module:function.
 CONSOLE_SCRIPTS = [
-    "decision = mavts_controller.decision_node:main",
-    "controller = mavts_controller.controller_node:main",
+    "decision = mavts_controller.nodes.decision_node:main",
+    "controller = mavts_controller.nodes.controller_node:main",
 ]
 
 setup(

@@ -3,7 +3,7 @@
 <package format="3">
   <name>mavts_plant</name>
   <version>0.1.0</version>
-  <description>Simulated MAVTS plant (load + quadrotors, ROS-free core), offline simulator and the plant node.</description>
+  <description>Simulated MAVTS plant (load + quadrotors, ROS-free core), offline study (simulator, campaign, comparison) and the plant node.</description>
   <maintainer email="mavts@example.com">MAVTS developers</maintainer>
   <license>Apache-2.0</license>
 
@@ -13,9 +13,6 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
-  <exec_depend>launch</exec_depend>
-  <exec_depend>launch_ros</exec_depend>
-  <exec_depend>mavts_swarmlink</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 

@@ -6,13 +6,10 @@ from setuptools import find_packages, setup
 
 PACKAGE_NAME = "mavts_plant"
 
-# Executables: name -> module:function. Nodes are added here as they land.
+# Executables: name -> module:function.
 CONSOLE_SCRIPTS = [
-    "plant = mavts_plant.plant_node:main",
-    "recorder = mavts_plant.recorder_node:main",
-    "operator = mavts_plant.operator_node:main",
-    "hil = mavts_plant.hil_cli:main",
-    "sim = mavts_plant.sim_cli:main",
+    "plant = mavts_plant.nodes.plant_node:main",
+    "sim = mavts_plant.study.sim_cli:main",
 ]
 
 setup(
@@ -23,13 +20,12 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE_NAME]),
         ("share/" + PACKAGE_NAME, ["package.xml"]),
-        ("share/" + PACKAGE_NAME + "/launch", ["launch/hil.launch.py"]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
     maintainer="MAVTS developers",
     maintainer_email="mavts@example.com",
-    description='Simulated MAVTS plant (load + quadrotors, ROS-free core), offline simulator and the plant node.',
+    description='Simulated MAVTS plant (load + quadrotors, ROS-free core), offline study (simulator, campaign, comparison) and the plant node.',
     license="Apache-2.0",
     entry_points={"console_scripts": CONSOLE_SCRIPTS},
 )

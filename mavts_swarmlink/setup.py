@@ -6,11 +6,11 @@ from setuptools import find_packages, setup
 
 PACKAGE_NAME = "mavts_swarmlink"
 
-# Executables: name -> module:function. Nodes are added here as they land.
+# Executables: name -> module:function.
 CONSOLE_SCRIPTS = [
-    "swarmlink = mavts_swarmlink.swarmlink_node:main",
-    "vehicle_bridge = mavts_swarmlink.vehicle_bridge_node:main",
-    "swarmlink_hil = mavts_swarmlink.swarmlink_hil_node:main",
+    "swarmlink = mavts_swarmlink.nodes.swarmlink_node:main",
+    "vehicle_bridge = mavts_swarmlink.nodes.vehicle_bridge_node:main",
+    "swarmlink_hil = mavts_swarmlink.nodes.swarmlink_hil_node:main",
 ]
 
 setup(

@@ -5,9 +5,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from mavts_controller.so3 import hat
 
 from mavts_controller import airframe as af
-from mavts_controller.so3 import hat
 
 PAPER_POSITIONS = np.array(
     [[0.35, 0, 0], [0.35, -0.45, 0], [-0.35, -0.45, 0], [-0.35, 0, 0], [-0.35, 0.45, 0], [0.35, 0.45, 0]]

@@ -3,7 +3,6 @@ import math
 
 import numpy as np
 import pytest
-
 from mavts_controller.airframe import build_system_model, load_airframe
 from mavts_controller.allocation import Allocator, allocate, thrust_set_violation, vehicle_commands
 from mavts_controller.so3 import exp_so3, log_so3

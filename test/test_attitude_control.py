@@ -1,7 +1,6 @@
 """Inner loop (22)-(26): convergence from 170 deg, disturbance rejection, CasADi twin."""
 import numpy as np
 import pytest
-
 from mavts_controller.airframe import load_airframe
 from mavts_controller.attitude_control import AdaptiveAttitudeController, attitude_law, attitude_law_casadi
 from mavts_controller.so3 import exp_so3, rotation_angle

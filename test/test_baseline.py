@@ -3,7 +3,6 @@ import math
 
 import numpy as np
 import pytest
-
 from mavts_controller.airframe import load_airframe
 from mavts_controller.baseline import BaselineController, BaselineGains
 from mavts_controller.so3 import attitude_error, exp_so3

@@ -2,14 +2,13 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
-
-from mavts_plant.campaign import format_table, parse_sweep, parse_taus, summarise
+from mavts_plant.study.campaign import format_table, parse_sweep, parse_taus, summarise
+from support.project import source_env
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -51,9 +50,8 @@ def test_tau_and_sweep_parsing():
 
 
 def _run(args, tmp_path):
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(str(REPO / p) for p in
-                                                      ("mavts_controller", "mavts_plant", "mavts_swarmlink")))
-    return subprocess.run([sys.executable, "-m", "mavts_plant.campaign", *args], capture_output=True, text=True,
+    env = source_env()
+    return subprocess.run([sys.executable, "-m", "mavts_plant.study.campaign", *args], capture_output=True, text=True,
                           env=env, cwd=REPO, timeout=600)
 
 

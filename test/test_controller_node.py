@@ -10,10 +10,17 @@ import pytest
 pytestmark = pytest.mark.ros
 rclpy = pytest.importorskip("rclpy", reason="rclpy comes with the ROS environment (scripts/mavts test)")
 
-from mavts_msgs.msg import (ControllerStatus, FlightMode, LoadReference, LoadState, NominalTrajectory,  # noqa: E402
-                            VehicleSetpointArray)
-from mavts_controller.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS  # noqa: E402
+from mavts_controller.nodes.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS  # noqa: E402
 from ros_harness import client_node, installed_executable, node_process, spin_until  # noqa: E402
+
+from mavts_msgs.msg import (  # noqa: E402
+    ControllerStatus,
+    FlightMode,
+    LoadReference,
+    LoadState,
+    NominalTrajectory,
+    VehicleSetpointArray,
+)
 
 START_TIMEOUT_S = 300.0  # a first start compiles the NMPC (cached afterwards)
 TIMEOUT_S = 20.0

@@ -5,7 +5,6 @@ import math
 
 import numpy as np
 import pytest
-
 from mavts_controller.decision import (
     ALLOWED_REQUESTS,
     DecisionLimits,

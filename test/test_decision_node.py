@@ -12,14 +12,13 @@ pytestmark = pytest.mark.ros
 rclpy = pytest.importorskip("rclpy", reason="rclpy comes with the ROS environment (scripts/mavts test)")
 
 from geometry_msgs.msg import PoseStamped  # noqa: E402
+from mavts_controller.nodes.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS, OPERATOR_QOS  # noqa: E402
+from mavts_controller.so3 import exp_so3, quaternion_from_rotation  # noqa: E402
+from ros_harness import client_node, installed_executable, node_process, spin_until  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
 from mavts_msgs.msg import FlightMode, LoadReference, LoadState  # noqa: E402
 from mavts_msgs.srv import SetMode  # noqa: E402
-
-from mavts_controller.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS, OPERATOR_QOS  # noqa: E402
-from mavts_controller.so3 import exp_so3, quaternion_from_rotation  # noqa: E402
-from ros_harness import client_node, installed_executable, node_process, spin_until  # noqa: E402
 
 TIMEOUT_S = 20.0
 GOAL_ROTATION = exp_so3(-0.6 * np.array([1.0, 1.0, 0.0]) / math.sqrt(2.0))

@@ -7,7 +7,6 @@
 import casadi as ca
 import numpy as np
 import pytest
-
 from mavts_controller.airframe import build_system_model, load_airframe
 from mavts_controller.allocation import AllocationResult, Allocator, vehicle_commands
 from mavts_controller.so3 import exp_so3
@@ -219,15 +218,15 @@ def test_allocate_rejects_a_wrench_of_the_wrong_size(allocator):
 # ------------------------------------------------------------------ compiled nominal (algorithm)
 @pytest.fixture(scope="module")
 def nominal_setup():
-    from mavts_controller import mpc_setup
+    from mavts_controller.mpc import configure
 
     a = load_airframe("paper_6quad")
     m = build_system_model(a)
-    return a, m, mpc_setup.nominal_model(m)
+    return a, m, configure.nominal_model(m)
 
 
 def _random_nominal(rng, scale=0.3):
-    from mavts_controller import nmpc_model as nm
+    from mavts_controller.mpc import model as nm
 
     x = nm.pack_state(rng.normal(size=3), exp_so3(rng.normal(size=3)), rng.normal(size=3),
                       scale * rng.normal(size=3))
@@ -236,8 +235,8 @@ def _random_nominal(rng, scale=0.3):
 
 
 def test_knot_function_is_rk4_then_the_nearest_rotation(nominal_setup):
-    from mavts_controller import nmpc_model as nm
     from mavts_controller.algorithm import knot_function
+    from mavts_controller.mpc import model as nm
     from mavts_controller.so3 import project_to_so3
 
     _, _, nom = nominal_setup
@@ -254,8 +253,8 @@ def test_knot_function_is_rk4_then_the_nearest_rotation(nominal_setup):
 
 
 def test_flow_function_is_the_numpy_rk4(nominal_setup):
-    from mavts_controller import nmpc_model as nm
     from mavts_controller.algorithm import flow_function
+    from mavts_controller.mpc import model as nm
 
     _, _, nom = nominal_setup
     call = BufferedCall(flow_function(nom))
@@ -267,9 +266,9 @@ def test_flow_function_is_the_numpy_rk4(nominal_setup):
 
 
 def test_nominal_feedback_function_is_the_numpy_nominal_and_law(nominal_setup):
-    from mavts_controller import nmpc_model as nm
     from mavts_controller.algorithm import nominal_feedback_function
     from mavts_controller.feedback import NominalPoint, ancillary_wrench_arrays
+    from mavts_controller.mpc import model as nm
 
     a, m, nom = nominal_setup
     call = BufferedCall(nominal_feedback_function(nom, m.M_t_kg_m2, a.gains))
@@ -293,8 +292,8 @@ def test_nominal_feedback_function_is_the_numpy_nominal_and_law(nominal_setup):
 
 def test_controller_feedback_nominal_matches_nominal_state(nominal_setup):
     """The fused tick and ``_nominal_state`` (used for the next MPC's start) agree on ζ̄(t)."""
-    from mavts_controller import nmpc_model as nm
     from mavts_controller.algorithm import TubeMpcController
+    from mavts_controller.mpc import model as nm
     from mavts_controller.nominal_sim import paper_scenario
     from mavts_controller.state import LoadReference
 

@@ -1,7 +1,6 @@
 """Ancillary feedback (32)-(34): zero-error consistency and the error dynamics it creates."""
 import numpy as np
 import pytest
-
 from mavts_controller.airframe import build_system_model, load_airframe
 from mavts_controller.feedback import NominalPoint, ancillary_wrench, ancillary_wrench_arrays, nominal_angular_accel
 from mavts_controller.lipschitz import eta1

@@ -23,14 +23,21 @@ import types
 from pathlib import Path
 
 import pytest
-
-from mavts_plant.hil_graph import (CanChoice, GraphSettings, VIRTUAL, VIRTUAL_CHANNEL, executables, graph_nodes,
-                                   parse_can)
-from mavts_plant.realtime import CONTROL_PATH_EXECUTABLES, choose_scheduling
+from mavts_bringup.hil_graph import (
+    VIRTUAL,
+    VIRTUAL_CHANNEL,
+    CanChoice,
+    GraphSettings,
+    executables,
+    graph_nodes,
+    parse_can,
+)
+from mavts_bringup.realtime import CONTROL_PATH_EXECUTABLES, choose_scheduling
+from support.project import source_env
 
 REPO = Path(__file__).resolve().parent.parent
 STANDIN = REPO / "test" / "support" / "hil_standin.py"
-LAUNCH_FILE = REPO / "mavts_plant" / "launch" / "hil.launch.py"
+LAUNCH_FILE = REPO / "mavts_bringup" / "launch" / "hil.launch.py"
 STANDIN_EXECUTABLES = (("mavts_plant", "plant"), ("mavts_controller", "controller"),
                        ("mavts_swarmlink", "swarmlink_hil"))
 STANDIN_RUN_TIMEOUT_S = 90.0
@@ -76,7 +83,7 @@ def with_prefix(env: dict[str, str], prefix: Path) -> dict[str, str]:
 
 
 def hil_command(*args: str) -> list[str]:
-    return [sys.executable, "-m", "mavts_plant.hil_cli", *args]
+    return [sys.executable, "-m", "mavts_bringup.hil_cli", *args]
 
 
 def run_hil(args: list[str], env: dict[str, str], timeout_s: float) -> subprocess.CompletedProcess:
@@ -135,8 +142,7 @@ def wait_for(predicate, timeout_s: float, what: str) -> None:
 def test_bad_input_exits_2_before_starting(tmp_path: Path, args: list[str], message: str) -> None:
     out = tmp_path / "run"
     result = subprocess.run(hil_command(*args, "--out", str(out)), capture_output=True, text=True, timeout=60,
-                            env={**os.environ, "PYTHONPATH": os.pathsep.join(
-                                str(REPO / p) for p in ("mavts_controller", "mavts_plant", "mavts_swarmlink"))})
+                            env=source_env())
     assert result.returncode == 2, result.stderr
     assert message in result.stderr
     assert not out.exists(), "nothing may be written (or started) on bad input"
@@ -210,18 +216,18 @@ def test_launch_file_builds_the_same_graph(tmp_path: Path, monkeypatch: pytest.M
     with pytest.raises(ValueError, match="--realtime-priority"):
         opaque[0].kwargs["function"]({**context, "realtime_priority": "fast"})
     # No ROS or launch import sneaks into the orchestrator.
-    tree = ast.parse((REPO / "mavts_plant" / "mavts_plant" / "hil_cli.py").read_text())
+    tree = ast.parse((REPO / "mavts_bringup" / "mavts_bringup" / "hil_cli.py").read_text())
     imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)} | \
         {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
     assert not {m for m in imported if m and m.split(".")[0] in ("rclpy", "launch", "launch_ros", "mavts_msgs")}
 
 
 NODE_PARAMETER_TABLES = {  # executable -> modules whose PARAMETERS the process declares
-    "recorder": ("mavts_plant.recorder_node",), "operator": ("mavts_plant.operator_node",),
-    "plant": ("mavts_plant.plant_node",), "controller": ("mavts_controller.controller_node",),
-    "decision": ("mavts_controller.decision_node",), "swarmlink": ("mavts_swarmlink.swarmlink_node",),
-    "vehicle_bridge": ("mavts_swarmlink.vehicle_bridge_node",),
-    "swarmlink_hil": ("mavts_swarmlink.swarmlink_node", "mavts_swarmlink.vehicle_bridge_node"),
+    "recorder": ("mavts_bringup.nodes.recorder_node",), "operator": ("mavts_bringup.nodes.operator_node",),
+    "plant": ("mavts_plant.nodes.plant_node",), "controller": ("mavts_controller.nodes.controller_node",),
+    "decision": ("mavts_controller.nodes.decision_node",), "swarmlink": ("mavts_swarmlink.nodes.swarmlink_node",),
+    "vehicle_bridge": ("mavts_swarmlink.nodes.vehicle_bridge_node",),
+    "swarmlink_hil": ("mavts_swarmlink.nodes.swarmlink_node", "mavts_swarmlink.nodes.vehicle_bridge_node"),
 }
 
 
@@ -232,7 +238,7 @@ def test_every_parameter_the_graph_passes_is_declared_by_its_node(tmp_path: Path
     pytest.importorskip("rclpy", reason="the node modules import rclpy (scripts/mavts test)")
     import importlib
 
-    from mavts_plant.hil_graph import build_settings
+    from mavts_bringup.hil_graph import build_settings
     settings, _, _ = build_settings("prototype_3quad", str(hop_scenario(tmp_path)), can, 0, tmp_path)
     for spec in graph_nodes(settings):
         specs = [p for module in NODE_PARAMETER_TABLES[spec.executable]
@@ -279,7 +285,7 @@ def test_standin_flight_writes_every_result(ros_env: dict[str, str], tmp_path: P
     again.mkdir()
     for name in ("recording.mcap", "can.log"):
         (again / name).write_bytes((out / name).read_bytes())
-    subprocess.run([sys.executable, "-m", "mavts_plant.hil_metrics", str(again), "--scenario",
+    subprocess.run([sys.executable, "-m", "mavts_bringup.hil_postprocess", str(again), "--scenario",
                     str(tmp_path / "hop.yaml"), "--seed", "4"], env=env, check=True, capture_output=True, timeout=60)
     post = json.loads((again / "metrics.json").read_text())
     for key in ("final_position_error_m", "final_attitude_error_rad", "constraints", "latency_ms", "setpoints", "link"):
@@ -393,7 +399,7 @@ def check_real_flight(metrics: dict, out: Path) -> None:
     assert metrics["latency_ms"]["samples"] > 100
     assert metrics["mpc"]["solves"] > 10
     # The recording holds the flight itself, not only what the metrics used.
-    from mavts_plant.hil_metrics import read_recording
+    from mavts_bringup.hil_metrics import read_recording
     series = read_recording(out / "recording.mcap", metrics["namespace"])
     assert series.state_t_s.size > 100 and series.setpoint_t_s.size > 100 and series.nominal_t_s.size > 10
     assert_no_process_left(out / "processes.json")

@@ -6,10 +6,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
+from mavts_bringup.hil_metrics import (
+    HilSeries,
+    HilTargets,
+    compute_hil_metrics,
+    latency_samples_ms,
+    phases,
+    read_can_log,
+    rotations_from_quaternions,
+    setpoint_timing,
+    tick_times,
+)
 from mavts_controller.so3 import exp_so3, rotation_from_quaternion
-from mavts_plant.hil_metrics import (HilSeries, HilTargets, compute_hil_metrics, latency_samples_ms, phases,
-                                     read_can_log, rotations_from_quaternions, setpoint_timing, tick_times)
 from mavts_plant.monitors import ConstraintLimits
 
 T0_S = 1_800_000_000.0
@@ -169,7 +177,7 @@ def test_empty_recording_is_refused() -> None:
 
 
 def test_bench_figures_come_from_the_metrics_and_are_judged_against_targets() -> None:
-    from mavts_plant.bench_hil import TARGETS, figures_from_metrics
+    from mavts_bringup.bench_hil import TARGETS, figures_from_metrics
     metrics = {"setpoints": {"rate_hz": 99.9, "jitter_p99_ms": 2.5}, "latency_ms": {"median": 4.0, "p99": 16.0},
                "max_node_cpu_percent": 30.0}
     figures = figures_from_metrics(metrics)

@@ -1,18 +1,15 @@
-"""``mavts model`` report: keys, values against independent computations, CLI behaviour, ROS-free core."""
+"""``mavts model`` report: keys, values against independent computations, CLI behaviour."""
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-
-from mavts_controller import model_report
+from mavts_controller.tools import model_report
+from support.project import source_env
 
 ROOT = Path(__file__).resolve().parents[1]
-MY_MODULES = ("so3", "state", "airframe", "array_ops", "wrench_set", "lipschitz", "tube", "feedback", "terminal",
-              "allocation", "attitude_control", "baseline", "model_report")
 
 
 @pytest.fixture(scope="module")
@@ -55,16 +52,9 @@ def test_cli_errors(tmp_path, capsys):
     assert "error:" in capsys.readouterr().err
 
 
-def test_python_dash_m_works_and_core_is_ros_free():
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(str(ROOT / p) for p in ("mavts_controller", "mavts_plant", "mavts_swarmlink")))
-    code = (
-        "import sys\n"
-        + "".join(f"import mavts_controller.{m}\n" for m in MY_MODULES)
-        + "bad = [m for m in sys.modules if m.split('.')[0] in ('rclpy', 'std_msgs', 'geometry_msgs', 'mavts_msgs')]\n"
-        + "assert not bad, bad\n"
-    )
-    subprocess.run([sys.executable, "-c", code], check=True, env=env, cwd=ROOT, timeout=120)
-    proc = subprocess.run([sys.executable, "-m", "mavts_controller.model_report", "--config", "prototype_3quad"],
+def test_python_dash_m_works():
+    env = source_env()
+    proc = subprocess.run([sys.executable, "-m", "mavts_controller.tools.model_report", "--config", "prototype_3quad"],
                           env=env, cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert "prototype_3quad" in proc.stdout

@@ -7,20 +7,18 @@ import math
 
 import numpy as np
 import pytest
-from scipy.spatial import HalfspaceIntersection
-
-from mavts_controller import nmpc_model as nm
 from mavts_controller.airframe import build_system_model, load_airframe
-from mavts_controller import nmpc_problem as npb
-from mavts_controller import solver_cache
-from mavts_controller.nmpc import NominalMpc
-from mavts_controller.nmpc_solver import BackendResult
-from mavts_controller.nmpc_terminal import (attitude_error_lee, saturate_wrench,
-                                            terminal_values, terminal_wrench)
-from mavts_controller.nmpc_types import (MpcConfig, MpcConstraints, MpcWeights, NominalModel,
-                                         Obstacle)
+from mavts_controller.mpc import model as nm
+from mavts_controller.mpc import problem as npb
+from mavts_controller.mpc.nominal_mpc import NominalMpc
+from mavts_controller.mpc.solver import BackendResult
+from mavts_controller.mpc.terminal import attitude_error_lee, saturate_wrench, terminal_values, terminal_wrench
+from mavts_controller.mpc.types import MpcConfig, MpcConstraints, MpcWeights, NominalModel, Obstacle
 from mavts_controller.so3 import exp_so3
 from mavts_controller.state import LoadReference
+from scipy.spatial import HalfspaceIntersection
+
+from mavts_controller import solver_cache
 
 SEED = 20261213
 # the paper_6quad numbers, so this module and test_algorithm share one compiled solver
@@ -358,7 +356,6 @@ def test_terminal_laws_agree_with_the_terminal_module() -> None:
 
 def test_symbolic_attitude_error_is_lee_sign() -> None:
     import casadi as ca
-
     from mavts_controller.so3 import attitude_error
     rng = np.random.default_rng(SEED)
     R_s, Rd_s = ca.SX.sym("R", 3, 3), ca.SX.sym("Rd", 3, 3)

@@ -130,9 +130,8 @@ def test_ctrl_c_inside_spin_releases_the_executor_before_exit(ros_env: dict[str,
 
 def test_an_error_while_the_context_is_alive_still_propagates() -> None:
     rclpy = pytest.importorskip("rclpy", reason="needs rclpy (scripts/mavts test)")
+    from mavts_controller.nodes.node_params import spin_until_stopped
     from rclpy.context import Context
-
-    from mavts_controller.node_params import spin_until_stopped
 
     context = Context()
     rclpy.init(context=context, domain_id=0)

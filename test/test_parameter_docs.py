@@ -12,10 +12,10 @@ REPO = Path(__file__).resolve().parent.parent
 
 
 def test_readme_parameter_tables_are_current(ros_env: dict[str, str]) -> None:
-    result = subprocess.run([sys.executable, "-m", "mavts_controller.node_param_docs"], env=ros_env,
+    result = subprocess.run([sys.executable, "-m", "mavts_controller.nodes.node_param_docs"], env=ros_env,
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
     readme = (REPO / "README.md").read_text()
-    assert result.stdout in readme, "regenerate: python -m mavts_controller.node_param_docs --write README.md"
+    assert result.stdout in readme, "regenerate: python -m mavts_controller.nodes.node_param_docs --write README.md"
     for name in ("tilt_cos_min", "feedback_rate_hz", "can_log_path", "actuator_time_constant_s", "rate_hz"):
         assert f"`{name}`" in readme

@@ -3,17 +3,25 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from mavts_controller.airframe import load_airframe
 from mavts_controller.so3 import exp_so3
 from mavts_controller.state import VehicleCommand
 from mavts_plant.actuator import ActuatorParams, FirstOrderDelayActuator, discretise
 from mavts_plant.disturbance import DisturbanceBounds, DisturbanceGenerator
 from mavts_plant.flight_controller import FlightControllerParams, mix_to_rotor_speed
-from mavts_plant.plant import (Plant, PlantConfig, commands_to_vector, plant_model_from_airframe,
-                               rotor_params_from_airframe)
-from mavts_plant.rigid_body import (RigidBodyParams, build_free_rigid_body_step, pack_rigid_body_numeric,
-                                    rigid_body_state_size)
+from mavts_plant.plant import (
+    Plant,
+    PlantConfig,
+    commands_to_vector,
+    plant_model_from_airframe,
+    rotor_params_from_airframe,
+)
+from mavts_plant.rigid_body import (
+    RigidBodyParams,
+    build_free_rigid_body_step,
+    pack_rigid_body_numeric,
+    rigid_body_state_size,
+)
 from mavts_plant.rotor import RotorParams, flapped_thrust_direction
 
 SEED = 20261213

@@ -10,10 +10,11 @@ import pytest
 pytestmark = pytest.mark.ros
 rclpy = pytest.importorskip("rclpy", reason="rclpy comes with the ROS environment (scripts/mavts test)")
 
-from mavts_msgs.msg import LoadState, VehicleSetpoint, VehicleSetpointArray, VehicleTelemetry, VehicleTelemetryArray  # noqa: E402
-from mavts_controller.node_params import CONTROL_QOS  # noqa: E402
-from mavts_plant import plant_runtime  # noqa: E402
+from mavts_controller.nodes.node_params import CONTROL_QOS  # noqa: E402
 from ros_harness import client_node, installed_executable, node_process, spin_until  # noqa: E402
+
+from mavts_msgs.msg import LoadState, VehicleSetpoint, VehicleSetpointArray, VehicleTelemetry, VehicleTelemetryArray  # noqa: E402
+from mavts_plant import plant_runtime  # noqa: E402
 
 TIMEOUT_S = 60.0  # the first start may compile the plant step
 

@@ -3,12 +3,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from mavts_controller.airframe import load_airframe
 from mavts_controller.state import VehicleCommand
 from mavts_plant.plant_runtime import RealTimePlant, build_plant
-from mavts_plant.simulator import SimulationSettings
 from mavts_plant.scenario import scenario_from_dict
+from mavts_plant.study.simulator import SimulationSettings
 
 LEVEL = np.eye(3)
 

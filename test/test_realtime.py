@@ -1,4 +1,4 @@
-"""Real-time scheduling of the HIL control path (mavts_plant.realtime, hil_cli.child_setup)."""
+"""Real-time scheduling of the HIL control path (mavts_bringup.realtime, hil_cli.child_setup)."""
 from __future__ import annotations
 
 import functools
@@ -7,10 +7,14 @@ import subprocess
 import sys
 
 import pytest
-
-from mavts_plant.hil_cli import child_setup
-from mavts_plant.realtime import (CONTROL_PATH_EXECUTABLES, DEFAULT_PRIORITY, Scheduling, choose_scheduling,
-                                  parse_priority)
+from mavts_bringup.hil_cli import child_setup
+from mavts_bringup.realtime import (
+    CONTROL_PATH_EXECUTABLES,
+    DEFAULT_PRIORITY,
+    Scheduling,
+    choose_scheduling,
+    parse_priority,
+)
 
 PRINT_POLICY = "import os; print(os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)"
 
@@ -55,7 +59,7 @@ def test_a_control_path_child_runs_under_sched_fifo() -> None:
     assert out.stdout.split() == [str(os.SCHED_OTHER), "0"]
 
 
-YIELD = ("import os; from mavts_controller.mpc_worker import yield_to_the_feedback_path as y; "
+YIELD = ("import os; from mavts_controller.mpc.worker import yield_to_the_feedback_path as y; "
          "r = y(); print(r, os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)")
 
 

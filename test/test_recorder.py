@@ -14,14 +14,18 @@ pytestmark = pytest.mark.ros
 
 rclpy = pytest.importorskip("rclpy", reason="rclpy comes with the ROS environment (scripts/mavts test)")
 
+from mavts_bringup.nodes.recorder_node import (  # noqa: E402
+    DEFINITION_SEPARATOR,
+    header_stamp_ns,
+    message_definition,
+    starts_with_header,
+)
+from mavts_controller.nodes.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
+from ros_harness import client_node, spin_until  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
-from mavts_controller.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS  # noqa: E402
 from mavts_msgs.msg import FlightMode, LoadReference, LoadState  # noqa: E402
-from mavts_plant.recorder_node import (DEFINITION_SEPARATOR, header_stamp_ns, message_definition,  # noqa: E402
-                                       starts_with_header)
-from ros_harness import client_node, spin_until  # noqa: E402
 
 TIMEOUT_S = 20.0
 STATES = 50
@@ -56,7 +60,7 @@ def test_header_stamp_read_from_raw_cdr() -> None:
 def test_recorder_writes_a_valid_mcap_after_sigint(ros_env: dict[str, str], tmp_path: Path) -> None:
     out = tmp_path / "rec.mcap"
     log_path = tmp_path / "recorder.log"
-    command = [sys.executable, "-m", "mavts_plant.recorder_node", "--ros-args", "-r", "__ns:=/t",
+    command = [sys.executable, "-m", "mavts_bringup.nodes.recorder_node", "--ros-args", "-r", "__ns:=/t",
                "-p", f"output_path:={out}", "-p", "rescan_period_s:=0.2"]
     with open(log_path, "w") as log, client_node("recorder_test_client", int(ros_env["ROS_DOMAIN_ID"])) as (node, ex):
         state_pub = node.create_publisher(LoadState, "/t/load/state", CONTROL_QOS)

@@ -22,7 +22,6 @@ from pathlib import Path
 
 import pytest
 import yaml
-
 from ros_harness import stop_process_group
 
 REPO = Path(__file__).resolve().parent.parent

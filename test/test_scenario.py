@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import copy
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -10,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-
 from mavts_controller.so3 import exp_so3
 from mavts_plant.scenario import SCENARIO_NAMES, load_scenario, scenario_from_dict
+from support.project import source_env
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER_DICT = {
@@ -108,8 +107,7 @@ def test_unknown_name_and_malformed_yaml(tmp_path):
 
 
 def _run_cli(module: str, args: list[str]) -> subprocess.CompletedProcess:
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(str(REPO / p) for p in
-                                                      ("mavts_controller", "mavts_plant", "mavts_swarmlink")))
+    env = source_env()
     return subprocess.run([sys.executable, "-m", module, *args], capture_output=True, text=True, env=env,
                           cwd=REPO, timeout=120)
 
@@ -131,13 +129,13 @@ def test_sim_cli_bad_input_exits_2_and_writes_nothing(tmp_path, extra, message):
     inside.write_text(yaml.safe_dump(_modified(("obstacles",), [{"center_m": [0, 0, 0], "radius_m": 0.5}])))
     extra = [e.format(bad=bad, neg=neg, inside=inside) for e in extra]
     out = tmp_path / "out"
-    proc = _run_cli("mavts_plant.sim_cli", ["--controller", "baseline", "--out", str(out), *extra])
+    proc = _run_cli("mavts_plant.study.sim_cli", ["--controller", "baseline", "--out", str(out), *extra])
     assert proc.returncode == 2, proc.stderr
     assert message in proc.stderr
     assert not out.exists()
 
 
 def test_sim_cli_usage_error_exits_2(tmp_path):
-    proc = _run_cli("mavts_plant.sim_cli", ["--controller", "pid", "--out", str(tmp_path / "o")])
+    proc = _run_cli("mavts_plant.study.sim_cli", ["--controller", "pid", "--out", str(tmp_path / "o")])
     assert proc.returncode == 2
     assert "invalid choice" in proc.stderr

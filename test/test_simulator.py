@@ -9,13 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-
 from mavts_controller.airframe import load_airframe
 from mavts_controller.state import VehicleCommand
-from mavts_plant.metrics import compute_metrics
 from mavts_plant.scenario import load_scenario, scenario_from_dict
-from mavts_plant.sim_cli import save_series, write_json_atomic
-from mavts_plant.simulator import SimulationSettings, level_vehicle_rotation, simulate
+from mavts_plant.study.metrics import compute_metrics
+from mavts_plant.study.sim_cli import save_series, write_json_atomic
+from mavts_plant.study.simulator import SimulationSettings, level_vehicle_rotation, simulate
+from support.project import source_env
 
 REQUIRED_METRICS = ("seed", "config", "scenario", "controller", "actuator_time_constant_s", "duration_s", "stable",
                     "final_position_error_m", "final_attitude_error_rad", "min_obstacle_clearance_m",
@@ -117,7 +117,7 @@ def test_disturbed_open_loop_is_not_stable_and_is_seeded(airframe):
 
 def test_figures_are_written(airframe, tmp_path):
     pytest.importorskip("matplotlib")
-    from mavts_plant.plots import write_figures
+    from mavts_plant.study.plots import write_figures
     result = _hold_run(airframe, scenario_from_dict(HOVER_STILL))
     paths = write_figures(result, tmp_path)
     names = {p.name for p in paths}
@@ -168,14 +168,12 @@ def test_baseline_crosses_the_paper_obstacle(airframe):
 
 
 def test_sim_cli_writes_metrics_series_and_figures(tmp_path):
-    import os
     import subprocess
     import sys
     repo = Path(__file__).resolve().parents[1]
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(str(repo / p) for p in
-                                                      ("mavts_controller", "mavts_plant", "mavts_swarmlink")))
+    env = source_env()
     out = tmp_path / "run"
-    proc = subprocess.run([sys.executable, "-m", "mavts_plant.sim_cli", "--scenario", "hover", "--controller",
+    proc = subprocess.run([sys.executable, "-m", "mavts_plant.study.sim_cli", "--scenario", "hover", "--controller",
                            "baseline", "--seed", "4", "--actuator-tau", "0.021", "--out", str(out), "--plots"],
                           capture_output=True, text=True, env=env, cwd=repo, timeout=300)
     assert proc.returncode == 0, proc.stderr
@@ -190,7 +188,7 @@ def test_sim_cli_writes_metrics_series_and_figures(tmp_path):
 
 
 def test_bench_plant_only_writes_the_figures_json(tmp_path):
-    from mavts_plant.bench_sim import main
+    from mavts_plant.study.bench_sim import main
     path = tmp_path / "bench.json"
     assert main(["--plant-only", "--json", str(path)]) == 0
     figures = json.loads(path.read_text())["figures"]
@@ -237,7 +235,7 @@ def test_offline_controller_sees_the_scenario_like_the_hil_node():
     """One conversion for both: the scenario's band, rate bound and L_c, and a wrench set for that band."""
     from mavts_controller.airframe import load_airframe
     from mavts_controller.controller_setup import airframe_with_state_limits
-    from mavts_plant.controllers import airframe_for_scenario, build_controller
+    from mavts_plant.study.controllers import airframe_for_scenario, build_controller
 
     prototype = load_airframe("prototype_3quad")
     realised = load_scenario("hil_demo").realise(0)

@@ -4,9 +4,7 @@ from __future__ import annotations
 import random
 
 import pytest
-
-from mavts_swarmlink.busload import (budget, bus_load, frame_bits, stuff_bit_count, stuffed_length,
-                                     worst_case_bits)
+from mavts_swarmlink.busload import budget, bus_load, frame_bits, stuff_bit_count, stuffed_length, worst_case_bits
 from mavts_swarmlink.protocol import BUS_LOAD_TARGET, FRAME_SPECS, Kind
 
 

@@ -1,27 +1,47 @@
 """Swarmlink codec: DBC, bit-identity with cantools, round trips, bad input, CRC, quantisation."""
 from __future__ import annotations
 
-import ast
 import itertools
 import math
 import random
-from pathlib import Path
 
 import cantools
 import pytest
-
 from mavts_swarmlink.codec import FrameCodec, default_codec, load_database
 from mavts_swarmlink.crc import crc8, frame_crc
 from mavts_swarmlink.dbcgen import dbc_path, generate_dbc, message_name
-from mavts_swarmlink.frames import (Command, EStop, Heartbeat, Setpoint, Telemetry, encode_command, encode_estop,
-                                    encode_heartbeat, encode_setpoint, encode_telemetry, encode_tick)
-from mavts_swarmlink.protocol import (ATTITUDE_QUANTISATION_BOUND_RAD, BROADCAST_NODE_ID, DEFAULT_MAX_THRUST_N,
-                                      FRAME_SPECS, LOAD_NODE_ID, PAPER_ATTITUDE_TUBE, VALID_NODES, FlightMode,
-                                      Health, Kind, NodeMode, StatusFlag, can_id, parse_can_id)
+from mavts_swarmlink.frames import (
+    Command,
+    EStop,
+    Heartbeat,
+    Setpoint,
+    Telemetry,
+    encode_command,
+    encode_estop,
+    encode_heartbeat,
+    encode_setpoint,
+    encode_telemetry,
+    encode_tick,
+)
+from mavts_swarmlink.protocol import (
+    ATTITUDE_QUANTISATION_BOUND_RAD,
+    BROADCAST_NODE_ID,
+    DEFAULT_MAX_THRUST_N,
+    FRAME_SPECS,
+    LOAD_NODE_ID,
+    PAPER_ATTITUDE_TUBE,
+    VALID_NODES,
+    FlightMode,
+    Health,
+    Kind,
+    NodeMode,
+    StatusFlag,
+    can_id,
+    parse_can_id,
+)
 from mavts_swarmlink.reasons import Reason, RejectedFrame
 
 SEED = 5
-PACKAGE = Path(__file__).resolve().parent.parent / "mavts_swarmlink" / "mavts_swarmlink"
 
 
 @pytest.fixture(scope="module")
@@ -258,18 +278,3 @@ def test_attitude_quantisation_bound_far_below_the_tube(codec: FrameCodec) -> No
     assert worst <= ATTITUDE_QUANTISATION_BOUND_RAD
     assert ATTITUDE_QUANTISATION_BOUND_RAD < 1e-3
     assert PAPER_ATTITUDE_TUBE / ATTITUDE_QUANTISATION_BOUND_RAD > 100
-
-
-CORE_MODULES = ("bench", "bus", "busload", "codec", "crc", "dbcgen", "decode_cli", "endpoint_base", "examples",
-                "frames", "integrity", "load_link", "monitor", "protocol", "reasons", "vehicle_endpoint")
-
-
-def test_core_modules_never_import_ros() -> None:
-    """The protocol core stays ROS-free; only the node and conversions modules may import ROS."""
-    for path in (PACKAGE / f"{name}.py" for name in CORE_MODULES):
-        tree = ast.parse(path.read_text(encoding="utf-8"))
-        for node in ast.walk(tree):
-            names = [a.name for a in node.names] if isinstance(node, ast.Import) else (
-                [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
-            for name in names:
-                assert not name.startswith(("rclpy", "mavts_msgs")), f"{path.name} imports {name}"

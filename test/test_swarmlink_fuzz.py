@@ -17,12 +17,10 @@ from collections import Counter
 import can
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
 from mavts_swarmlink.codec import default_codec
 from mavts_swarmlink.frames import Setpoint, Telemetry, encode_setpoint, encode_telemetry, encode_tick
 from mavts_swarmlink.load_link import LinkConfig, LoadLink
-from mavts_swarmlink.protocol import (BODY_RATE_FULL_SCALE_RAD_S, RECOVERY_TICKS, FlightMode, Kind, NodeMode,
-                                      StatusFlag)
+from mavts_swarmlink.protocol import BODY_RATE_FULL_SCALE_RAD_S, RECOVERY_TICKS, FlightMode, Kind, NodeMode, StatusFlag
 from mavts_swarmlink.reasons import Reason
 from mavts_swarmlink.vehicle_endpoint import VehicleConfig, VehicleEndpoint
 

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import can
 import pytest
-
 from mavts_swarmlink.codec import default_codec
 from mavts_swarmlink.crc import frame_crc
 from mavts_swarmlink.frames import Setpoint, Telemetry, encode_setpoint, encode_telemetry, encode_tick

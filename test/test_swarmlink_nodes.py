@@ -9,11 +9,19 @@ import pytest
 pytestmark = pytest.mark.ros
 rclpy = pytest.importorskip("rclpy", reason="rclpy comes with the ROS environment (scripts/mavts test)")
 
-from mavts_msgs.msg import (FlightMode, LinkHealthArray, LoadReference, VehicleSetpoint,  # noqa: E402
-                            VehicleSetpointArray, VehicleTelemetry, VehicleTelemetryArray)
-from mavts_controller.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS  # noqa: E402
-from mavts_swarmlink.decode_cli import decode  # noqa: E402
+from mavts_controller.nodes.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS  # noqa: E402
+from mavts_swarmlink.tools.decode_cli import decode  # noqa: E402
 from ros_harness import client_node, installed_executable, node_process, spin_until  # noqa: E402
+
+from mavts_msgs.msg import (  # noqa: E402
+    FlightMode,
+    LinkHealthArray,
+    LoadReference,
+    VehicleSetpoint,
+    VehicleSetpointArray,
+    VehicleTelemetry,
+    VehicleTelemetryArray,
+)
 
 TIMEOUT_S = 20.0
 VEHICLES = (1, 2, 3)

@@ -3,21 +3,20 @@ from __future__ import annotations
 
 import io
 import json
-import os
 import subprocess
 import sys
 from contextlib import redirect_stdout
 from pathlib import Path
 
 import pytest
-
-from mavts_swarmlink import decode_cli
 from mavts_swarmlink.bus import BusConfig, open_bus
 from mavts_swarmlink.examples import example_frames, render_document
 from mavts_swarmlink.frames import Setpoint
 from mavts_swarmlink.load_link import LinkConfig, LoadLink
 from mavts_swarmlink.protocol import FlightMode
+from mavts_swarmlink.tools import decode_cli
 from mavts_swarmlink.vehicle_endpoint import VehicleConfig, VehicleEndpoint, VehicleReport
+from support.project import source_env
 
 REPO = Path(__file__).resolve().parent.parent
 SPEC = REPO / "mavts_swarmlink" / "docs" / "swarmlink.md"
@@ -161,9 +160,9 @@ def test_examples_decode_with_cantools_to_their_description() -> None:
 
 
 def test_bench_writes_its_figures(tmp_path: Path) -> None:
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(str(REPO / p) for p in ("mavts_swarmlink",)))
+    env = source_env()
     out = tmp_path / "bench.json"
-    result = subprocess.run([sys.executable, "-m", "mavts_swarmlink.bench", "--repeats", "50", "--duration", "0.5",
+    result = subprocess.run([sys.executable, "-m", "mavts_swarmlink.tools.bench", "--repeats", "50", "--duration", "0.5",
                              "--json", str(out)], capture_output=True, text=True, env=env, timeout=120)
     assert result.returncode == 0, result.stderr
     figures = json.loads(out.read_text())["figures"]

@@ -4,13 +4,13 @@ import math
 
 import numpy as np
 import pytest
-
-from mavts_controller import terminal as term
 from mavts_controller.airframe import build_system_model, load_airframe
 from mavts_controller.array_ops import casadi_ops
 from mavts_controller.so3 import exp_so3
 from mavts_controller.tube import compute_tube, tightened_sets
 from mavts_controller.wrench_set import admissible_wrench_set
+
+from mavts_controller import terminal as term
 
 SEED = 53
 DT_S = 1e-3

@@ -5,13 +5,16 @@ import math
 
 import numpy as np
 import pytest
-
 from mavts_controller.airframe import build_system_model, load_airframe
 from mavts_controller.feedback import NominalPoint, ancillary_wrench_arrays
 from mavts_controller.lipschitz import eta1, eta2, lipschitz_L1, lipschitz_L3
 from mavts_controller.so3 import attitude_error, exp_so3
 from mavts_controller.tube import (
-    compute_tube, disturbance_budget, second_order_l1_norms, tightened_sets, tube_analysis,
+    compute_tube,
+    disturbance_budget,
+    second_order_l1_norms,
+    tightened_sets,
+    tube_analysis,
 )
 from mavts_controller.wrench_set import admissible_wrench_set
 

@@ -10,6 +10,7 @@ import types
 from pathlib import Path
 
 import pytest
+from support.project import PYTHON_PACKAGES
 
 REPO = Path(__file__).resolve().parent.parent
 MAVTS = REPO / "scripts" / "mavts"
@@ -95,7 +96,7 @@ def test_build_inputs_cover_interfaces_and_packaging() -> None:
 
 
 def test_workspace_src_reaches_the_four_packages() -> None:
-    for package in ("mavts_msgs", "mavts_controller", "mavts_plant", "mavts_swarmlink"):
+    for package in ("mavts_msgs", *PYTHON_PACKAGES):
         assert (REPO / "ros2_ws" / "src" / package / "package.xml").is_file()
 
 

@@ -3,15 +3,19 @@ import math
 
 import numpy as np
 import pytest
-from scipy.optimize import minimize
-
 from mavts_controller.airframe import AIRFRAME_NAMES, build_system_model, load_airframe
 from mavts_controller.allocation import Allocator, thrust_set_violation
 from mavts_controller.so3 import exp_so3
 from mavts_controller.tube import hover_force_N
 from mavts_controller.wrench_set import (
-    TAU_SAFETY, WrenchSet, admissible_wrench_set, max_torque_radius, paper_wrench_set, reachable_support,
+    TAU_SAFETY,
+    WrenchSet,
+    admissible_wrench_set,
+    max_torque_radius,
+    paper_wrench_set,
+    reachable_support,
 )
+from scipy.optimize import minimize
 
 SEED = 17
 

@@ -1,13 +1,13 @@
 """Airframe configuration (YAML) and the system model of the paper, (8), (13).
 
-Key ownership in ``airframes/<name>.yaml``
--------------------------------------------
+Sections of ``airframes/<name>.yaml``
+-------------------------------------
 * ``vehicle``, ``vehicle_positions_m``, ``load``, ``joint_cos_min``,
   ``gravity_m_s2``, ``limits``, ``wrench_set``, ``tightening``, ``gains``, ``attitude_gains``,
-  ``disturbance_bounds``: model engineer (this module, ``wrench_set``,
-  ``tube``, ``feedback``, ``terminal``, ``attitude_control``).
+  ``disturbance_bounds``: the model, read by this module, ``wrench_set``,
+  ``tube``, ``feedback``, ``terminal`` and ``attitude_control``.
 * ``mpc`` (``horizon_s``, ``sample_s``, ``weights``: any float keys,
-  ``options``: any scalar keys): the NMPC engineer's; tune freely. This
+  ``options``: any scalar keys): the NMPC's settings (``mpc.configure``). This
   module only checks that horizon/sample are positive and weights finite.
 
 Units are SI and stated in every key name; frames follow the paper
@@ -26,8 +26,8 @@ from typing import Any, Mapping
 import numpy as np
 from numpy.typing import NDArray
 
-from .so3 import hat
-from .state import frozen_array
+from mavts_controller.so3 import hat
+from mavts_controller.state import frozen_array
 
 FloatArray = NDArray[np.float64]
 
@@ -244,7 +244,7 @@ class DisturbanceBounds:
 
 @dataclass(frozen=True)
 class MpcSettings:
-    """NMPC settings (42); owned and tuned by the NMPC engineer."""
+    """NMPC settings (42): horizon, sample time, weights and solver options (``mpc.configure`` reads them)."""
 
     horizon_s: float
     sample_s: float

@@ -33,18 +33,19 @@ import math
 import subprocess
 import threading
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import casadi as ca
 import numpy as np
 
-from mavts_controller import mpc_setup, solver_cache
-from mavts_controller import nmpc_model as nm
+from mavts_controller import solver_cache
 from mavts_controller.airframe import Airframe, Gains, build_system_model
-from mavts_controller.algorithm_output import ControlDiagnostics, ControlOutput, build_output
+from mavts_controller.algorithm_output import ControlDiagnostics, ControlOutput, NominalPlan, build_output
 from mavts_controller.feedback import NominalPoint, ancillary_wrench_sx
-from mavts_controller.nmpc import NominalMpc, state_vector
-from mavts_controller.nmpc_types import MpcConfig, MpcSolution, NominalModel, Obstacle
+from mavts_controller.mpc import configure
+from mavts_controller.mpc import model as nm
+from mavts_controller.mpc.nominal_mpc import NominalMpc, state_vector
+from mavts_controller.mpc.types import MpcConfig, MpcSolution, NominalModel, Obstacle
 from mavts_controller.so3 import project_to_so3
 from mavts_controller.solver_cache import BufferedCall
 from mavts_controller.state import LoadReference, LoadState, VehicleState
@@ -59,27 +60,6 @@ POLAR_ITERATIONS = 3
 nearest rotation): quadratic, so a drift of 1e-4 is at rounding after three."""
 
 __all__ = ["TubeMpcController", "NominalPlan", "ControlOutput", "ControlDiagnostics"]
-
-
-@dataclass(frozen=True)
-class NominalPlan:
-    """The nominal trajectory handed from the MPC to the feedback.
-
-    Attributes
-    ----------
-    t_s : sample time t_k of the plan [s].
-    states : (N+1, 18) nominal knots ζ̄(t_k + jδt), consistent with (21)
-        under ``inputs`` (re-integrated from ζ̄(t_k)).
-    inputs : (N, 6) nominal wrenches ū(t_k + jδt) [N, N·m; {F_c}].
-    solution : the NMPC result it came from.
-    reference : the goal the plan was solved for.
-    """
-
-    t_s: float
-    states: np.ndarray
-    inputs: np.ndarray
-    solution: MpcSolution
-    reference: LoadReference
 
 
 class TubeMpcController:
@@ -108,17 +88,17 @@ class TubeMpcController:
         self.model = build_system_model(airframe)
         self.wrench_set = admissible_wrench_set(self.model, airframe)
         self.tube = compute_tube(self.model, airframe, self.wrench_set)
-        self.tightened = mpc_setup.tightened_numbers(self.model, airframe, self.wrench_set,
+        self.tightened = configure.tightened_numbers(self.model, airframe, self.wrench_set,
                                                      self.tube)
-        self.weights = mpc_setup.mpc_weights(airframe)
-        self.nominal_model = mpc_setup.nominal_model(self.model)
-        config = mpc_config if mpc_config is not None else mpc_setup.mpc_config(airframe)
+        self.weights = configure.mpc_weights(airframe)
+        self.nominal_model = configure.nominal_model(self.model)
+        config = mpc_config if mpc_config is not None else configure.mpc_config(airframe)
         obstacles = tuple(obstacles)
         if config.obstacle_slots < len(obstacles):
             config = replace(config, obstacle_slots=len(obstacles))
         eps_r, eps_t = terminal_levels(self.model, airframe, self.wrench_set, self.tube,
                                        self.tightened, self.weights)
-        self.constraints = mpc_setup.mpc_constraints(airframe, self.tightened, eps_r, eps_t,
+        self.constraints = configure.mpc_constraints(airframe, self.tightened, eps_r, eps_t,
                                                      obstacles)
         self.mpc = NominalMpc(self.nominal_model, self.constraints, self.weights, config)
         self.compile_errors: list[str] = []  # compiled nominal Functions that run in CasADi's VM instead

@@ -12,17 +12,18 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 
+from mavts_controller.airframe import Airframe, SystemModel
 from mavts_controller.allocation import allocate, vehicle_commands
 from mavts_controller.feedback import NominalPoint
-from mavts_controller.state import LoadState, VehicleCommand, VehicleState
-
-if TYPE_CHECKING:  # pragma: no cover
-    from mavts_controller.algorithm import NominalPlan, TubeMpcController
-    from mavts_controller.tube import TubeRadii
+from mavts_controller.mpc.configure import TightenedNumbers
+from mavts_controller.mpc.types import MpcConstraints, MpcSolution
+from mavts_controller.state import LoadReference, LoadState, VehicleCommand, VehicleState
+from mavts_controller.tube import TubeRadii
+from mavts_controller.wrench_set import WrenchSet
 
 # The commanded body rate omega_d of (23) sent to the vehicles. False: zero.
 # True: the finite difference of successive commanded attitudes (one tick late).
@@ -32,6 +33,38 @@ if TYPE_CHECKING:  # pragma: no cover
 # and destabilised the loop from T_a = 0.061 s; without it the same seeds are
 # stable up to T_a = 0.07 s (mavts_plant/docs/study_results.md, section 0b).
 BODY_RATE_FEEDFORWARD = False
+
+
+class ControllerSets(Protocol):
+    """What ``build_output`` reads of the controller: its model, limits and sets (``TubeMpcController`` has them)."""
+
+    airframe: Airframe
+    model: SystemModel
+    wrench_set: WrenchSet
+    tube: TubeRadii
+    tightened: TightenedNumbers
+    constraints: MpcConstraints
+
+
+@dataclass(frozen=True)
+class NominalPlan:
+    """The nominal trajectory handed from the MPC to the feedback.
+
+    Attributes
+    ----------
+    t_s : sample time t_k of the plan [s].
+    states : (N+1, 18) nominal knots ζ̄(t_k + jδt), consistent with (21)
+        under ``inputs`` (re-integrated from ζ̄(t_k)).
+    inputs : (N, 6) nominal wrenches ū(t_k + jδt) [N, N·m; {F_c}].
+    solution : the NMPC result it came from.
+    reference : the goal the plan was solved for.
+    """
+
+    t_s: float
+    states: np.ndarray
+    inputs: np.ndarray
+    solution: MpcSolution
+    reference: LoadReference
 
 
 @dataclass(frozen=True)
@@ -123,9 +156,9 @@ def _yaw_of(R: np.ndarray) -> float:
     return float(math.atan2(R[1, 0], R[0, 0]))
 
 
-def build_output(ctrl: "TubeMpcController", load_state: LoadState,
+def build_output(ctrl: ControllerSets, load_state: LoadState,
                  vehicle_states: Sequence[VehicleState], nominal: NominalPoint,
-                 F_0d: np.ndarray, tau_0d: np.ndarray, plan: "NominalPlan",
+                 F_0d: np.ndarray, tau_0d: np.ndarray, plan: NominalPlan,
                  t_s: float, previous: tuple[float, list[VehicleCommand]] | None
                  ) -> ControlOutput:
     """Allocate, command and measure margins (see module docstring).

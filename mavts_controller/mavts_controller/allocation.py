@@ -36,12 +36,12 @@ from typing import TYPE_CHECKING, Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .airframe import Airframe, SystemModel
-from .so3 import log_so3
-from .state import VehicleCommand
+from mavts_controller.airframe import Airframe, SystemModel
+from mavts_controller.so3 import log_so3
+from mavts_controller.state import VehicleCommand
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .wrench_set import WrenchSet
+    from mavts_controller.wrench_set import WrenchSet
 
 FloatArray = NDArray[np.float64]
 
@@ -243,7 +243,7 @@ class Allocator:
     def _project_onto_Uw(self, u: FloatArray) -> FloatArray:
         """Euclidean projection onto S5 x S7 (disc x interval x ball, closed form)."""
         if self.wrench_set is None:
-            from .wrench_set import admissible_wrench_set  # local: ~0.5 s, only when first needed
+            from mavts_controller.wrench_set import admissible_wrench_set  # local: ~0.5 s, only when first needed
 
             self.wrench_set = admissible_wrench_set(self._model, self._airframe)
         ws = self.wrench_set

@@ -20,9 +20,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .airframe import AttitudeGains
-from .array_ops import NUMPY_OPS, casadi_ops
-from .state import VehicleCommand
+from mavts_controller.airframe import AttitudeGains
+from mavts_controller.array_ops import NUMPY_OPS, casadi_ops
+from mavts_controller.state import VehicleCommand
 
 FloatArray = NDArray[np.float64]
 

@@ -32,11 +32,11 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .airframe import Airframe, build_system_model
-from .algorithm_output import BODY_RATE_FEEDFORWARD
-from .allocation import Allocator, vehicle_commands
-from .so3 import attitude_error
-from .state import LoadReference, LoadState, VehicleCommand, VehicleState
+from mavts_controller.airframe import Airframe, build_system_model
+from mavts_controller.algorithm_output import BODY_RATE_FEEDFORWARD
+from mavts_controller.allocation import Allocator, vehicle_commands
+from mavts_controller.so3 import attitude_error
+from mavts_controller.state import LoadReference, LoadState, VehicleCommand, VehicleState
 
 POSITION_BANDWIDTH_RAD_S = 0.6
 POSITION_INTEGRAL_GAIN_1_S3 = 0.1  # slow: a tenth of kp per second

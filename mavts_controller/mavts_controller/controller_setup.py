@@ -14,7 +14,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .airframe import Airframe, load_airframe
+from mavts_controller.airframe import Airframe, load_airframe
 
 
 @dataclass(frozen=True)
@@ -60,8 +60,8 @@ def airframe_with_state_limits(airframe: Airframe, tilt_cos_band: tuple[float, f
 
 def build_tube_mpc(spec: ControllerSpec):
     """The TubeMpcController of ``spec`` (ValueError when its sets or gains are inconsistent)."""
-    from .algorithm import TubeMpcController
-    from .nmpc_types import Obstacle
+    from mavts_controller.algorithm import TubeMpcController
+    from mavts_controller.mpc.types import Obstacle
 
     airframe = airframe_with_state_limits(load_airframe(spec.airframe), spec.tilt_cos_band,
                                           spec.angular_rate_max_rad_s, spec.joint_cos_min)

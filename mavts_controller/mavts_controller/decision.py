@@ -23,8 +23,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .so3 import exp_so3, log_so3, project_to_so3, rotation_from_quaternion
-from .state import LoadReference, LoadState
+from mavts_controller.so3 import exp_so3, log_so3, project_to_so3, rotation_from_quaternion
+from mavts_controller.state import LoadReference, LoadState
 
 FloatArray = NDArray[np.float64]
 

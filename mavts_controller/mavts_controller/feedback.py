@@ -28,9 +28,9 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .airframe import Gains, SystemModel
-from .nmpc_model import hat_sx
-from .state import LoadState
+from mavts_controller.airframe import Gains, SystemModel
+from mavts_controller.mpc.model import hat_sx
+from mavts_controller.state import LoadState
 
 FloatArray = NDArray[np.float64]
 

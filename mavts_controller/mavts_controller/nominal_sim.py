@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mavts_controller import nmpc_model as nm
+from mavts_controller.mpc import model as nm
 from mavts_controller.so3 import project_to_so3
 from mavts_controller.state import LoadState
 

@@ -30,8 +30,8 @@ from typing import Any
 
 import numpy as np
 
-from .airframe import Airframe, Gains, SystemModel
-from .array_ops import NUMPY_OPS
+from mavts_controller.airframe import Airframe, Gains, SystemModel
+from mavts_controller.array_ops import NUMPY_OPS
 
 E3 = np.array([0.0, 0.0, 1.0])
 BISECTION_STEPS = 80

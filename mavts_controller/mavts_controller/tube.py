@@ -38,9 +38,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .airframe import Airframe, SystemModel
-from .lipschitz import lipschitz_L1, lipschitz_L3
-from .wrench_set import WrenchSet
+from mavts_controller.airframe import Airframe, SystemModel
+from mavts_controller.lipschitz import lipschitz_L1, lipschitz_L3
+from mavts_controller.wrench_set import WrenchSet
 
 # Lemma 2 constant k_t = exp(-(k_t + 1)).
 K_T = 0.2785

@@ -32,7 +32,7 @@ from typing import Any, Callable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .airframe import Airframe, SystemModel
+from mavts_controller.airframe import Airframe, SystemModel
 
 FloatArray = NDArray[np.float64]
 

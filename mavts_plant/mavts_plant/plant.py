@@ -18,15 +18,26 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
-
 from mavts_controller.solver_cache import BufferedCall
+
 from mavts_plant.actuator import ActuatorParams, discretise
 from mavts_plant.disturbance import DisturbanceBounds, DisturbanceSample, disturbance_vector_size
-from mavts_plant.flight_controller import (FlightControllerParams, attitude_torque_sx, mix_to_rotor_speed,
-                                           mix_to_rotor_speed_sx)
-from mavts_plant.rigid_body import (RigidBodyParams, RigidBodySX, mat_from_row_major, pack_rigid_body,
-                                    pack_rigid_body_numeric, rigid_body_state_size, rkmk4_step,
-                                    unpack_rigid_body)
+from mavts_plant.flight_controller import (
+    FlightControllerParams,
+    attitude_torque_sx,
+    mix_to_rotor_speed,
+    mix_to_rotor_speed_sx,
+)
+from mavts_plant.rigid_body import (
+    RigidBodyParams,
+    RigidBodySX,
+    mat_from_row_major,
+    pack_rigid_body,
+    pack_rigid_body_numeric,
+    rigid_body_state_size,
+    rkmk4_step,
+    unpack_rigid_body,
+)
 from mavts_plant.rotor import ROTORS_PER_VEHICLE, RotorParams, flapped_thrust_direction_sx, rotor_wrench_sx
 
 DEFAULT_STEP_S = 0.001

@@ -26,8 +26,8 @@ from mavts_plant.disturbance import DisturbanceGenerator
 from mavts_plant.plant import Plant, commands_to_vector
 from mavts_plant.rigid_body import pack_rigid_body_numeric
 from mavts_plant.scenario import RealisedScenario, Scenario
-from mavts_plant.simulator import (SimulationSettings, build_plant as build_simulator_plant, level_vehicle_rotation,
-                                   reset_at_start, start_disturbances)
+from mavts_plant.study.simulator import SimulationSettings, level_vehicle_rotation, reset_at_start, start_disturbances
+from mavts_plant.study.simulator import build_plant as build_simulator_plant
 
 E3 = np.array([0.0, 0.0, 1.0])
 

@@ -1,4 +1,4 @@
-"""Scenario files (YAML): start, goal, obstacles, constraints, disturbances, randomisation (issue 4 item 2).
+"""Scenario files (YAML): start, goal, obstacles, constraints, disturbances, randomisation.
 
 A scenario is validated when loaded (every error names the field, the value and the
 bound) and *realised* for a seed: the random start offset and yaw are drawn, the
@@ -19,8 +19,7 @@ from typing import Any, Mapping
 import numpy as np
 import yaml
 
-from mavts_plant.disturbance import DisturbanceBounds, DEFAULT_REDRAW_PERIOD_S
-
+from mavts_plant.disturbance import DEFAULT_REDRAW_PERIOD_S, DisturbanceBounds
 
 
 def _packaged_scenario_names() -> tuple[str, ...]:
@@ -33,10 +32,10 @@ def _packaged_scenario_names() -> tuple[str, ...]:
 SCENARIO_NAMES = _packaged_scenario_names()
 REQUIRED_KEYS = ("name", "duration_s", "initial", "goal", "obstacles", "constraints", "disturbance", "randomize")
 MIDPOINT = "midpoint"
-# Goal tolerances c1, c2 of Problem 1 (ours; the issue asks for at most 0.15 m and 0.1 rad).
+# Goal tolerances c1, c2 of Problem 1 (ours: at most 0.15 m and 0.1 rad).
 DEFAULT_POSITION_TOLERANCE_M = 0.15
 DEFAULT_ATTITUDE_TOLERANCE_RAD = 0.1
-# Window over which the final errors are taken (max over the last 2 s, issue 4 item 3).
+# Window over which the final errors are taken (max over the last 2 s).
 DEFAULT_SETTLE_WINDOW_S = 2.0
 E3 = np.array([0.0, 0.0, 1.0])
 

@@ -1,1 +1,6 @@
-"""Swarmlink: the one-to-many CAN protocol of MAVTS (ROS-free codec on python-can and cantools), the Swarmlink node and the vehicle-side bridge."""
+"""Swarmlink, the one-to-many CAN protocol of MAVTS, free of ROS: frame layouts, codec, integrity, both
+endpoints (``load_link``, ``vehicle_endpoint``) and bus access on python-can.
+
+``nodes/`` holds the ``swarmlink``, ``vehicle_bridge`` and composed ``swarmlink_hil`` nodes; ``tools/`` the
+benchmark and the capture decoder.
+"""

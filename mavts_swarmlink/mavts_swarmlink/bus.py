@@ -19,7 +19,7 @@ from typing import Any, Mapping
 
 import can
 
-from .protocol import BITRATE_BIT_S
+from mavts_swarmlink.protocol import BITRATE_BIT_S
 
 DEFAULT_INTERFACE = "virtual"
 DEFAULT_CHANNEL = "swarmlink"

@@ -16,10 +16,10 @@ from typing import Callable, NamedTuple, Sequence
 
 import cantools
 
-from .crc import CRC8_TABLE, id_state
-from .dbcgen import dbc_path
-from .protocol import COUNTER_MODULO, FRAME_SPECS, Kind, parse_can_id
-from .reasons import Reason, RejectedFrame
+from mavts_swarmlink.crc import CRC8_TABLE, id_state
+from mavts_swarmlink.dbcgen import dbc_path
+from mavts_swarmlink.protocol import COUNTER_MODULO, FRAME_SPECS, Kind, parse_can_id
+from mavts_swarmlink.reasons import Reason, RejectedFrame
 
 # Raw limits are derived from the physical valid range; this slack absorbs
 # the float error of min/scale (e.g. 1/0.00025 = 4000.0000000000005).

@@ -6,10 +6,10 @@ from collections import Counter
 
 import can
 
-from .codec import FrameCodec
-from .frames import Frame
-from .protocol import COUNTER_MODULO, Kind
-from .reasons import new_counters
+from mavts_swarmlink.codec import FrameCodec
+from mavts_swarmlink.frames import Frame
+from mavts_swarmlink.protocol import COUNTER_MODULO, Kind
+from mavts_swarmlink.reasons import new_counters
 
 TxFrames = list[Frame]
 MAX_RX_TIMESTAMP_AGE_S = 1.0

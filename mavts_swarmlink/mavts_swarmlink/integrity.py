@@ -17,8 +17,8 @@ from __future__ import annotations
 
 from typing import Generic, Sequence, TypeVar
 
-from .protocol import COUNTER_MODULO, serial_delta
-from .reasons import Reason
+from mavts_swarmlink.protocol import COUNTER_MODULO, serial_delta
+from mavts_swarmlink.reasons import Reason
 
 T = TypeVar("T")
 

@@ -13,12 +13,19 @@ from collections import Counter
 
 import can
 
-from .codec import FrameCodec, default_codec
-from .load_link import LinkConfig, LoadLink
-from .protocol import (BROADCAST_NODE_ID, DOWNLINK_KINDS, LOAD_NODE_ID, THRUST_FULL_SCALE_N, VEHICLE_IDS, Kind,
-                       parse_can_id)
-from .reasons import Reason, RejectedFrame, new_counters
-from .vehicle_endpoint import VehicleConfig, VehicleEndpoint
+from mavts_swarmlink.codec import FrameCodec, default_codec
+from mavts_swarmlink.load_link import LinkConfig, LoadLink
+from mavts_swarmlink.protocol import (
+    BROADCAST_NODE_ID,
+    DOWNLINK_KINDS,
+    LOAD_NODE_ID,
+    THRUST_FULL_SCALE_N,
+    VEHICLE_IDS,
+    Kind,
+    parse_can_id,
+)
+from mavts_swarmlink.reasons import Reason, RejectedFrame, new_counters
+from mavts_swarmlink.vehicle_endpoint import VehicleConfig, VehicleEndpoint
 
 
 class BusMonitor:

@@ -23,16 +23,43 @@ from dataclasses import dataclass
 
 import can
 
-from .codec import FrameCodec, default_codec
-from .endpoint_base import EndpointBase, TxFrames, next_due_s
-from .frames import (Heartbeat, Setpoint, Telemetry, check_max_thrust, check_vehicle_id, encode_heartbeat,
-                     encode_telemetry, received_quaternion, received_thrust)
-from .integrity import StreamSequence
-from .protocol import (BROADCAST_NODE_ID, COUNTER_MODULO, DEFAULT_MAX_THRUST_N, FAILSAFE_THRUST_FRACTION,
-                       HEARTBEAT_PERIOD_S, LOAD_NODE_ID, MAX_SETPOINT_AGE_S, OFFLINE_TIMEOUT_S, RECOVERY_TICKS,
-                       RESYNC_TIMEOUT_S, SETPOINT_TIMEOUT_S, TELEMETRY_PARTS, TELEMETRY_RATE_HZ, TICK_MODULO,
-                       FlightMode, Health, Kind, NodeMode, StatusFlag, serial_delta)
-from .reasons import Reason, RejectedFrame
+from mavts_swarmlink.codec import FrameCodec, default_codec
+from mavts_swarmlink.endpoint_base import EndpointBase, TxFrames, next_due_s
+from mavts_swarmlink.frames import (
+    Heartbeat,
+    Setpoint,
+    Telemetry,
+    check_max_thrust,
+    check_vehicle_id,
+    encode_heartbeat,
+    encode_telemetry,
+    received_quaternion,
+    received_thrust,
+)
+from mavts_swarmlink.integrity import StreamSequence
+from mavts_swarmlink.protocol import (
+    BROADCAST_NODE_ID,
+    COUNTER_MODULO,
+    DEFAULT_MAX_THRUST_N,
+    FAILSAFE_THRUST_FRACTION,
+    HEARTBEAT_PERIOD_S,
+    LOAD_NODE_ID,
+    MAX_SETPOINT_AGE_S,
+    OFFLINE_TIMEOUT_S,
+    RECOVERY_TICKS,
+    RESYNC_TIMEOUT_S,
+    SETPOINT_TIMEOUT_S,
+    TELEMETRY_PARTS,
+    TELEMETRY_RATE_HZ,
+    TICK_MODULO,
+    FlightMode,
+    Health,
+    Kind,
+    NodeMode,
+    StatusFlag,
+    serial_delta,
+)
+from mavts_swarmlink.reasons import Reason, RejectedFrame
 
 
 @dataclass(frozen=True)

@@ -11,10 +11,9 @@ from __future__ import annotations
 
 import sys
 
+from mavts_controller.nodes.node_params import run_nodes
 from rclpy.node import Node
 from std_msgs.msg import String
-
-from mavts_controller.node_params import run_nodes
 
 MESSAGES_PER_CALLBACK = 2000
 

@@ -21,15 +21,24 @@ import sys
 import time
 
 import numpy as np
+from geometry_msgs.msg import Pose
+from mavts_controller.nodes.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS, run_nodes
+from mavts_controller.so3 import exp_so3, log_so3, quaternion_from_rotation
+from mavts_plant.scenario import load_scenario
 from rclpy.node import Node
 
-from mavts_controller.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS, run_nodes
-from mavts_controller.so3 import exp_so3, log_so3, quaternion_from_rotation
-from mavts_msgs.msg import (ControllerStatus, LinkHealth, LinkHealthArray, LoadReference, LoadState,
-                            NominalTrajectory, VehicleSetpoint, VehicleSetpointArray, VehicleTelemetry,
-                            VehicleTelemetryArray)
-from geometry_msgs.msg import Pose
-from mavts_plant.scenario import load_scenario
+from mavts_msgs.msg import (
+    ControllerStatus,
+    LinkHealth,
+    LinkHealthArray,
+    LoadReference,
+    LoadState,
+    NominalTrajectory,
+    VehicleSetpoint,
+    VehicleSetpointArray,
+    VehicleTelemetry,
+    VehicleTelemetryArray,
+)
 
 VEHICLES = 3
 PERIOD_S = 0.01

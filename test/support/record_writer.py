@@ -14,9 +14,8 @@ from __future__ import annotations
 import sys
 import time
 
+from mavts_controller.nodes.node_params import run_nodes
 from rclpy.node import Node
-
-from mavts_controller.node_params import run_nodes
 
 RECORD_COMPUTE_S = 0.02
 

@@ -7,8 +7,8 @@ from __future__ import annotations
 import sys
 
 import rclpy
+from mavts_controller.nodes.node_params import spin_until_stopped
 
-from mavts_controller.node_params import spin_until_stopped
 from mavts_msgs.msg import VehicleSetpoint, VehicleSetpointArray
 
 

@@ -65,7 +65,7 @@ disturbance_bounds:                     # EFFECTIVE bounds used by the tube (doc
   b_0r_rad_s2: 0.5                      # T = 0.67 s (attitude loop, 1/k1)
   b_a_rad_s2: 1.7320508075688772        # vehicles: worst case, used by Prop. 1 only
   attitude_tracking_delta_R: 0.005      # effective ||(R_i - R_bar_i) e3|| (Lemma 3); campaign checks it
-mpc:                                    # NMPC engineer's section (docs/nmpc.md)
+mpc:                                    # NMPC settings (docs/nmpc.md)
   horizon_s: 0.7                        # paper: prediction horizon 0.7 s
   sample_s: 0.1                         # paper: sampling time 0.1 s
   weights:                              # cost weights = gains q/r/h (Props. 3-4) unless set here

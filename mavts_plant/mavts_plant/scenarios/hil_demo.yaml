@@ -1,4 +1,4 @@
-# HIL demo (issue 6): the three-quadrotor prototype rests on the ground at the
+# HIL demo: the three-quadrotor prototype rests on the ground at the
 # start (ground support in the plant), takes off 2 m (Decision), flies to a goal
 # 3.3 m away and 1 m higher past an obstacle on the straight path, then lands
 # back on its ground pose. The load stays near level: the paper's band

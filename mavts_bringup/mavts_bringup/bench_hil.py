@@ -1,0 +1,101 @@
+"""``scripts/mavts bench hil [--json FILE]``: timing of the node graph in a short HIL flight.
+
+Runs ``scripts/mavts hil`` once (its own process, plots off) and reports from
+its ``metrics.json``:
+
+* ``setpoint_rate_hz``: TICK frames per second on the bus while airborne (target >= 100);
+* ``setpoint_jitter_p99_ms``: p99 of |dt - median dt| between TICK frames (<= 2);
+* ``latency_median_ms`` / ``latency_p99_ms``: load-state stamp to the last setpoint
+  frame of the tick on the bus (<= 5 / <= 15);
+* ``max_node_cpu_percent``: the busiest node's CPU time (utime + stime from
+  /proc/<pid>/stat, its whole process group) over its wall time (<= 60).
+
+The figures depend on the machine's load: this machine has 2 cores shared
+with whatever else runs, so run the benchmark alone.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from mavts_bringup.hil_graph import DEFAULT_CONFIG, DEFAULT_SCENARIO
+
+TARGETS = {  # name: (unit, target text, is_met(value))
+    "setpoint_rate_hz": ("Hz", ">= 100", lambda v: v >= 100.0 * 0.995),  # 0.5 %: clock-rate rounding
+    "setpoint_jitter_p99_ms": ("ms", "<= 2", lambda v: v <= 2.0),
+    "latency_median_ms": ("ms", "<= 5", lambda v: v <= 5.0),
+    "latency_p99_ms": ("ms", "<= 15", lambda v: v <= 15.0),
+    "max_node_cpu_percent": ("%", "<= 60", lambda v: v <= 60.0),
+}
+EXIT_RUN_FAILED = 1
+
+
+def figures_from_metrics(metrics: dict[str, Any]) -> dict[str, float | None]:
+    """The benchmark's figures out of a HIL ``metrics.json``."""
+    return {"setpoint_rate_hz": metrics["setpoints"].get("rate_hz"),
+            "setpoint_jitter_p99_ms": metrics["setpoints"].get("jitter_p99_ms"),
+            "latency_median_ms": metrics["latency_ms"]["median"],
+            "latency_p99_ms": metrics["latency_ms"]["p99"],
+            "max_node_cpu_percent": metrics["max_node_cpu_percent"]}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="mavts bench hil", description=__doc__.splitlines()[0].split(": ", 1)[1])
+    parser.add_argument("--json", type=Path, metavar="FILE", help="write the figures as JSON")
+    parser.add_argument("--config", default=DEFAULT_CONFIG)
+    parser.add_argument("--scenario", default=DEFAULT_SCENARIO)
+    parser.add_argument("--can", default="virtual")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--duration", type=float, default=None, help="flight limit [s] (default: scenario's)")
+    parser.add_argument("--out", type=Path, default=None, help="keep the run in DIR (default: a temporary dir)")
+    parser.add_argument("--realtime-priority", default="auto", metavar="auto|off|P",
+                        help="passed to the HIL run (real-time control path; default auto)")
+    args = parser.parse_args(argv)
+
+    with tempfile.TemporaryDirectory(prefix="mavts-bench-hil-") as tmp:
+        out = args.out or Path(tmp)
+        command = [sys.executable, "-m", "mavts_bringup.hil_cli", "--config", args.config, "--scenario",
+                   args.scenario, "--can", args.can, "--seed", str(args.seed), "--out", str(out), "--no-plots",
+                   "--quiet", "--realtime-priority", args.realtime_priority]
+        if args.duration is not None:
+            command += ["--duration", str(args.duration)]
+        print(f"bench hil: {' '.join(command[2:])}", flush=True)
+        code = subprocess.call(command)
+        metrics_path = out / "metrics.json"
+        if not metrics_path.is_file():
+            print(f"bench hil: the HIL run failed (exit {code}) and wrote no metrics; logs in {out / 'logs'}"
+                  + ("" if args.out else " (temporary; rerun with --out DIR to keep them)"), file=sys.stderr)
+            return EXIT_RUN_FAILED
+        metrics = json.loads(metrics_path.read_text())
+    figures = figures_from_metrics(metrics)
+    print(f"bench hil ({metrics['config']}, {metrics['scenario']}, CAN {metrics['can']}, run exit {code}, "
+          f"seed {metrics['seed']}):")
+    for name, value in figures.items():
+        unit, target, met = TARGETS[name]
+        shown = "n/a" if value is None else f"{value:9.2f}"
+        verdict = "n/a" if value is None else ("ok" if met(value) else "MISSED")
+        print(f"  {name:24s} {shown} {unit:3s} target {target:6s} {verdict}")
+    for part, row in metrics.get("latency_breakdown_ms", {}).items():
+        if row["median"] is not None:
+            print(f"    latency {part:13s} median {row['median']:7.2f} ms, p99 {row['p99']:7.2f} ms")
+    for node, row in metrics["processes"].items():
+        print(f"    cpu {node:16s} {row['cpu_percent']:6.1f} % ({row['cpu_s']:.1f} s over {row['wall_s']:.1f} s)")
+    scheduling = metrics.get("scheduling", {})
+    print(f"    scheduling: {scheduling.get('policy')} priority {scheduling.get('priority')} "
+          f"{scheduling.get('reason') or ''}".rstrip())
+    if args.json is not None:
+        payload = {"figures": {name: {"value": value, "unit": TARGETS[name][0], "target": TARGETS[name][1]}
+                               for name, value in figures.items()},
+                   "seed": metrics["seed"], "config": metrics["config"], "scenario": metrics["scenario"],
+                   "can": metrics["can"], "run_exit_code": code, "scheduling": metrics.get("scheduling")}
+        args.json.write_text(json.dumps(payload, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

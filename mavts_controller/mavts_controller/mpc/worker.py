@@ -1,0 +1,155 @@
+"""The NMPC in a process of its own, so a solve never delays the feedback loop.
+
+CasADi's solvers hold Python's GIL for the whole numerical solve (measured
+here: a 2 ms sleeper in another thread overshot by up to ~5 ms during 3-4 ms
+solves), so a solver *thread* would add a solve time of jitter to the feedback
+ticks. :class:`MpcWorker` runs Algorithm 1 step 1 (the nominal NMPC (42)) in a
+spawned process with its own :class:`TubeMpcController`; the feedback side
+submits the measured state at each sample time t_k and adopts each returned
+:class:`NominalPlan` (a plan starts at t_k, so a few ms of transport do not
+matter: the feedback evaluates it at its own time). At most one request is in
+flight: a sample that comes while the worker is still busy is an overrun
+(counted), and the feedback keeps following the previous plan (the "shifted
+previous solution" fallback, then the terminal laws past its horizon).
+"""
+from __future__ import annotations
+
+import multiprocessing
+import os
+import queue
+import signal
+import traceback
+from dataclasses import dataclass
+
+from mavts_controller.controller_setup import ControllerSpec, build_tube_mpc
+from mavts_controller.state import LoadReference, LoadState
+
+READY = "ready"
+STOP_TIMEOUT_S = 5.0
+
+
+@dataclass(frozen=True)
+class MpcRequest:
+    """Solve at sample time ``t_s`` [s] from ``load_state`` toward ``reference``; ``reset`` restarts ζ̄ = ζ."""
+
+    load_state: LoadState
+    reference: LoadReference
+    t_s: float
+    reset: bool = False
+
+
+@dataclass(frozen=True)
+class MpcResult:
+    """A plan (``algorithm.NominalPlan``) for ``reference``, or the reason there is none."""
+
+    t_s: float
+    plan: object | None
+    reference: LoadReference
+    error: str = ""
+
+
+def yield_to_the_feedback_path() -> int | None:
+    """Under SCHED_FIFO, drop this process one priority below its parent's.
+
+    Rate-monotonic order: the 100 Hz feedback path (plant -> controller ->
+    Swarmlink) must be able to preempt the 10 Hz planner. At equal
+    SCHED_FIFO priority a solve (1.5-6 ms) keeps its core while a
+    control-path process that wakes up waits for a free one. (On the 2-core
+    test machine the HIL jitter did not change measurably: docs/hil.md.)
+    Lowering one's own priority needs no privilege. Returns the new priority
+    (0: SCHED_OTHER), None when the process was not real-time.
+    """
+    if not hasattr(os, "sched_getscheduler") or os.sched_getscheduler(0) != os.SCHED_FIFO:
+        return None
+    priority = os.sched_getparam(0).sched_priority
+    if priority > 1:
+        os.sched_setparam(0, os.sched_param(priority - 1))
+        return priority - 1
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    return 0
+
+
+def _serve(spec: ControllerSpec, requests, results) -> None:
+    # Ctrl-C reaches the whole process group; the parent node stops the worker
+    # through its queue (or the worker ends with its parent: daemon process).
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    yield_to_the_feedback_path()
+    try:
+        controller = build_tube_mpc(spec)
+    except Exception as error:  # reported to the parent, which refuses to start
+        results.put(f"{type(error).__name__}: {error}")
+        return
+    results.put(READY)
+    while True:
+        request = requests.get()
+        if request is None:
+            return
+        if request.reset:
+            controller.reset()
+        try:
+            controller.solve_mpc(request.load_state, request.reference, request.t_s)
+            results.put(MpcResult(request.t_s, controller.plan, request.reference))
+        except ValueError as error:  # e.g. a state or goal outside the admissible set
+            results.put(MpcResult(request.t_s, None, request.reference, str(error)))
+        except Exception:  # a solver crash must not kill the worker silently
+            results.put(MpcResult(request.t_s, None, request.reference, traceback.format_exc(limit=3)))
+
+
+class MpcWorker:
+    """Owner of the NMPC process; all methods are non-blocking except start/stop."""
+
+    def __init__(self, spec: ControllerSpec) -> None:
+        # spawn, not fork: the parent runs DDS threads that a fork would copy mid-flight.
+        context = multiprocessing.get_context("spawn")
+        self._requests = context.Queue()
+        self._results = context.Queue()
+        self._process = context.Process(target=_serve, args=(spec, self._requests, self._results),
+                                        name="mavts_mpc_worker", daemon=True)
+        self.in_flight = False
+        self.overruns = 0
+
+    def start(self, timeout_s: float) -> None:
+        """Start and wait until the worker has built its NMPC (RuntimeError with its reason otherwise)."""
+        self._process.start()
+        try:
+            answer = self._results.get(timeout=timeout_s)
+        except queue.Empty:
+            self.stop()
+            raise RuntimeError(f"the MPC worker did not build its NMPC within {timeout_s} s") from None
+        if answer != READY:
+            self.stop()
+            raise RuntimeError(f"the MPC worker could not build its NMPC: {answer}")
+
+    def submit(self, request: MpcRequest) -> bool:
+        """Hand a sample to the worker; False (an overrun) while the previous one is still solving."""
+        if self.in_flight:
+            self.overruns += 1
+            return False
+        self._requests.put(request)
+        self.in_flight = True
+        return True
+
+    def poll(self) -> MpcResult | None:
+        """The worker's answer, if one has arrived."""
+        try:
+            result = self._results.get_nowait()
+        except queue.Empty:
+            return None
+        self.in_flight = False
+        return result
+
+    @property
+    def alive(self) -> bool:
+        return self._process.is_alive()
+
+    def stop(self) -> None:
+        if self._process.is_alive():
+            try:
+                self._requests.put(None)
+                self._process.join(STOP_TIMEOUT_S)
+            finally:
+                if self._process.is_alive():
+                    self._process.terminate()
+                    self._process.join(STOP_TIMEOUT_S)
+        self._requests.close()
+        self._results.close()

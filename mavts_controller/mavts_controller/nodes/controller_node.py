@@ -1,0 +1,287 @@
+"""The *Controller* node (paper 5.3.2, Fig. 23): Algorithm 1 on the measured load.
+
+Subscribes ``load/state`` (mavts_msgs/LoadState), ``reference``
+(mavts_msgs/LoadReference) and ``vehicles/telemetry``
+(mavts_msgs/VehicleTelemetryArray). Each load-state sample (at most
+``feedback_rate_hz`` of them) triggers the ancillary feedback (32)-(34), the
+allocation and (45)-(46), and ``controller/setpoints``
+(mavts_msgs/VehicleSetpointArray) goes out at once, so the latency from a
+sensor sample to its setpoints is compute and transport only (a timer would
+add up to a period of waiting); at each MPC sample t_k (every 0.1 s by default) it hands the state to
+the NMPC in its own process (:mod:`mavts_controller.mpc.worker`), so a slow
+solve never delays a tick, and adopts each plan when it comes back. It
+publishes ``controller/nominal`` (mavts_msgs/NominalTrajectory, per plan) and
+``controller/status`` (mavts_msgs/ControllerStatus, at ``status_rate_hz``).
+
+Modes: IDLE sends motors-off setpoints (level, zero thrust) and forgets the
+nominal; any other mode flies the reference (the next flight starts again
+from ζ̄ = ζ, Algorithm 1's initialisation). A reference the NMPC refuses (not
+admissible) is reported and the last valid one stays in force. Without a
+fresh load state no setpoints are sent, so the vehicles enter their own
+failsafe (mavts_swarmlink.vehicle_endpoint).
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+from rclpy.node import Node
+
+from mavts_controller.controller_setup import ControllerSpec, build_tube_mpc
+from mavts_controller.decision import FlightMode
+from mavts_controller.mpc.worker import MpcRequest, MpcWorker
+from mavts_controller.nodes.conversions import (
+    load_state_from_msg,
+    nominal_to_msg,
+    reference_from_msg,
+    seconds_to_time,
+    setpoints_to_msg,
+    status_to_msg,
+    telemetry_from_msg,
+)
+from mavts_controller.nodes.mission_params import MISSION_PARAMETERS
+from mavts_controller.nodes.node_params import (
+    COMMAND_QOS,
+    CONTROL_QOS,
+    DIAGNOSTIC_QOS,
+    ParameterError,
+    ParamSpec,
+    declare_parameters,
+    run_nodes,
+)
+from mavts_controller.so3 import exp_so3
+from mavts_controller.state import LoadReference, LoadState, VehicleCommand
+from mavts_msgs.msg import ControllerStatus, NominalTrajectory, VehicleSetpointArray, VehicleTelemetryArray
+from mavts_msgs.msg import LoadReference as LoadReferenceMsg
+from mavts_msgs.msg import LoadState as LoadStateMsg
+
+PARAMETERS = (
+    ParamSpec("airframe", "prototype_3quad", "", "airframe name or YAML path (mavts_controller/airframes)"),
+    *MISSION_PARAMETERS,
+    ParamSpec("angular_rate_max_rad_s", 1.0, "rad/s", "bound on ||omega0|| (paper 1 rad/s)", 0.01, 10.0),
+    ParamSpec("joint_cos_min", 0.7, "1", "joint range L_c: e3'R0'R_i e3 >= L_c (14)", 0.01, 0.99),
+    ParamSpec("feedback_rate_hz", 100.0, "Hz",
+              "highest rate of feedback ticks: one per load/state sample, samples closer than half a period skipped",
+              20.0, 1000.0),
+    ParamSpec("status_rate_hz", 10.0, "Hz", "rate of controller/status", 0.5, 100.0),
+    ParamSpec("state_timeout_s", 0.1, "s", "a load state older than this is lost: no setpoints (vehicle failsafe)",
+              0.01, 5.0),
+    ParamSpec("mpc_start_timeout_s", 300.0, "s", "time allowed to build the NMPC (first build compiles it)",
+              1.0, 3600.0),
+)
+
+
+def spec_from_parameters(values: dict) -> ControllerSpec:
+    flat = [float(v) for v in values["obstacles"]]
+    flat = [] if flat == [0.0] else flat
+    if len(flat) % 4:
+        raise ParameterError(f"parameter 'obstacles' needs groups of 4 numbers [x, y, z, radius], got {len(flat)}")
+    try:
+        return ControllerSpec(airframe=values["airframe"], tilt_cos_band=(values["tilt_cos_min"], values["tilt_cos_max"]),
+                              angular_rate_max_rad_s=values["angular_rate_max_rad_s"],
+                              joint_cos_min=values["joint_cos_min"],
+                              obstacles=tuple(tuple(flat[i:i + 4]) for i in range(0, len(flat), 4)))
+    except ValueError as error:
+        raise ParameterError(str(error)) from error
+
+
+def same_target(a: LoadReference | None, b: LoadReference | None) -> bool:
+    """Same goal pose (references cross a process boundary, so compare values, not identity)."""
+    if a is None or b is None:
+        return a is b
+    return bool(np.array_equal(a.position_m, b.position_m) and np.array_equal(a.rotation, b.rotation))
+
+
+def idle_commands(n: int, load_rotation: np.ndarray) -> list[VehicleCommand]:
+    """Motors off: zero thrust, level attitude at the load's heading."""
+    yaw = float(np.arctan2(load_rotation[1, 0], load_rotation[0, 0]))
+    level = exp_so3(np.array([0.0, 0.0, yaw]))
+    return [VehicleCommand(rotation_cmd=level, body_rate_cmd_rad_s=np.zeros(3), thrust_N=0.0)] * n
+
+
+class ControllerNode(Node):
+    def __init__(self) -> None:
+        super().__init__("controller")
+        values = declare_parameters(self, PARAMETERS)
+        spec = spec_from_parameters(values)
+        try:
+            self._controller = build_tube_mpc(spec)
+        except (ValueError, OSError) as error:
+            raise ParameterError(str(error)) from error
+        self._n = self._controller.model.n
+        self.get_logger().info(f"building the NMPC worker for {spec.airframe} (first build compiles; cached after)")
+        self._worker = MpcWorker(spec)
+        try:
+            self._worker.start(values["mpc_start_timeout_s"])
+        except RuntimeError as error:
+            raise ParameterError(str(error)) from error
+        self._state_timeout_s = values["state_timeout_s"]
+        self._t0 = time.monotonic()
+        self._state: LoadState | None = None
+        self._state_stamp = None
+        self._state_time_s = -np.inf
+        self._vehicle_states: dict = {}
+        self._mode = FlightMode.IDLE
+        self._reference: LoadReference | None = None       # last one the NMPC accepted
+        self._pending: LoadReference | None = None         # newest one asked for
+        self._needs_reset = True
+        self._next_sample_s = 0.0
+        self._tick = 0
+        self._nominal_to_publish: tuple[float, object] | None = None  # (t_k [s], NominalPlan) adopted, not yet published
+        self._solves = self._failures = 0
+        self._fallback, self._fallback_reason = "none", ""
+        self._diagnostics = None
+        self._feedback_time_s = 0.0
+        self._feedback_period_s = 1.0 / values["feedback_rate_hz"]
+        self._last_feedback_s = -np.inf
+        self._setpoints_pub = self.create_publisher(VehicleSetpointArray, "controller/setpoints", CONTROL_QOS)
+        self._nominal_pub = self.create_publisher(NominalTrajectory, "controller/nominal", DIAGNOSTIC_QOS)
+        self._status_pub = self.create_publisher(ControllerStatus, "controller/status", DIAGNOSTIC_QOS)
+        self.create_subscription(LoadStateMsg, "load/state", self._on_state, CONTROL_QOS)
+        self.create_subscription(LoadReferenceMsg, "reference", self._on_reference, COMMAND_QOS)
+        self.create_subscription(VehicleTelemetryArray, "vehicles/telemetry", self._on_telemetry, CONTROL_QOS)
+        self.create_timer(1.0 / values["status_rate_hz"], self._publish_status)
+        tube = self._controller.tube
+        self.get_logger().info(
+            f"controller ready: n = {self._n}, MPC every {self._controller.sample_s} s, feedback on each "
+            f"load/state sample (at most {values['feedback_rate_hz']} Hz), tube: position {tube.position_m:.3f} m, attitude {tube.attitude_error:.4f}")
+
+    # ------------------------------------------------------------------ inputs
+    def _now_s(self) -> float:
+        return time.monotonic() - self._t0
+
+    def _on_state(self, message: LoadStateMsg) -> None:
+        try:
+            self._state = load_state_from_msg(message)
+        except ValueError as error:
+            self.get_logger().warning(f"load/state dropped: {error}", throttle_duration_sec=1.0)
+            return
+        self._state_stamp = message.header.stamp
+        self._state_time_s = self._now_s()
+        if self._state_time_s - self._last_feedback_s >= 0.5 * self._feedback_period_s:
+            self._last_feedback_s = self._state_time_s
+            self._on_feedback()
+
+    def _on_telemetry(self, message: VehicleTelemetryArray) -> None:
+        try:
+            self._vehicle_states.update(telemetry_from_msg(message))
+        except ValueError as error:
+            self.get_logger().warning(f"vehicles/telemetry dropped: {error}", throttle_duration_sec=1.0)
+
+    def _on_reference(self, message: LoadReferenceMsg) -> None:
+        try:
+            reference, mode = reference_from_msg(message)
+        except ValueError as error:
+            self.get_logger().warning(f"reference dropped, the last valid one stays: {error}")
+            return
+        if mode == FlightMode.IDLE:
+            if self._mode != FlightMode.IDLE:
+                self.get_logger().info("IDLE: motors off, nominal forgotten")
+            self._mode, self._reference, self._pending, self._needs_reset = mode, None, None, True
+            self._controller.reset()
+            return
+        self._mode = mode
+        if not same_target(reference, self._pending):
+            self._pending = reference
+
+    # ----------------------------------------------------------------- control
+    def _on_feedback(self) -> None:
+        self._feedback_tick()
+        # After the setpoints: building the NominalTrajectory message takes
+        # 1.0 ms median, 2.3 ms max (measured in a HIL run); published before
+        # them, it delayed every tenth setpoint tick by that much.
+        self._publish_adopted_nominal()
+
+    def _feedback_tick(self) -> None:
+        now = self._now_s()
+        self._adopt_results()
+        if self._state is None or now - self._state_time_s > self._state_timeout_s:
+            self._fallback, self._fallback_reason = "hold", "no fresh load/state: no setpoints (vehicle failsafe)"
+            return
+        if self._mode == FlightMode.IDLE:
+            self._publish(idle_commands(self._n, self._state.rotation))
+            return
+        if self._pending is not None and now >= self._next_sample_s - 1e-9:
+            submitted = self._worker.submit(MpcRequest(self._state, self._pending, now, reset=self._needs_reset))
+            if submitted:
+                self._needs_reset = False
+            self._next_sample_s = (self._next_sample_s if self._next_sample_s > 0 else now) + self._controller.sample_s
+            while self._next_sample_s <= now:  # keep the grid: no burst after a stall
+                self._next_sample_s += self._controller.sample_s
+        if self._controller.plan is None:
+            # The first plan is on its way (a flight starts from the ground, in IDLE):
+            # keep the vehicles fed with motors-off setpoints rather than silence.
+            self._publish(idle_commands(self._n, self._state.rotation))
+            return
+        started = time.perf_counter()
+        try:
+            vehicles = [self._vehicle_states[i + 1] for i in range(self._n)] if len(self._vehicle_states) >= self._n else []
+            output = self._controller.feedback(self._state, vehicles, now)
+        except (ValueError, RuntimeError, np.linalg.LinAlgError) as error:
+            self._fallback, self._fallback_reason = "hold", f"feedback failed, last command held: {error}"
+            self.get_logger().error(self._fallback_reason, throttle_duration_sec=1.0)
+            return
+        self._feedback_time_s = time.perf_counter() - started
+        self._diagnostics = output.diagnostics
+        self._publish(output.commands)
+
+    def _adopt_results(self) -> None:
+        while (result := self._worker.poll()) is not None:
+            self._solves += 1
+            if result.plan is None:
+                self._failures += 1
+                if same_target(result.reference, self._pending) and not same_target(self._pending, self._reference):
+                    self.get_logger().error(f"reference refused by the NMPC, keeping the last valid one: {result.error}")
+                    self._pending = self._reference
+                else:
+                    self.get_logger().error(f"NMPC sample failed: {result.error}", throttle_duration_sec=1.0)
+                self._fallback, self._fallback_reason = "shifted_previous", result.error
+                continue
+            if self._mode == FlightMode.IDLE:
+                continue  # a plan solved before IDLE arrived
+            self._controller.adopt_plan(result.plan, result.reference)
+            self._reference = result.reference
+            solution = result.plan.solution
+            if not solution.success:
+                self._failures += 1
+            self._fallback = solution.fallback
+            self._fallback_reason = "" if solution.fallback == "none" else solution.status
+            self._nominal_to_publish = (result.t_s, result.plan)
+
+    def _publish_adopted_nominal(self) -> None:
+        if self._nominal_to_publish is None:
+            return
+        (t_s, plan), self._nominal_to_publish = self._nominal_to_publish, None
+        self._nominal_pub.publish(nominal_to_msg(
+            seconds_to_time(time.time() - (self._now_s() - t_s)), self._controller.sample_s,
+            plan.states, plan.inputs, self._controller.tube))
+
+    def _publish(self, commands: list[VehicleCommand]) -> None:
+        self._tick += 1
+        self._setpoints_pub.publish(setpoints_to_msg(commands, self._tick, self.get_clock().now().to_msg(),
+                                                     self._state_stamp))
+
+    def _publish_status(self) -> None:
+        if self._now_s() - self._state_time_s > self._state_timeout_s:
+            self._fallback, self._fallback_reason = "hold", "no fresh load/state: no setpoints (vehicle failsafe)"
+        if not self._worker.alive:
+            self._fallback, self._fallback_reason = "hold", "the NMPC worker process died"
+        message = status_to_msg(self.get_clock().now().to_msg(), self._mode, self._diagnostics, self._fallback,
+                                self._fallback_reason, self._solves, self._failures + self._worker.overruns,
+                                self._feedback_time_s)
+        self._status_pub.publish(message)
+
+    def destroy_node(self) -> None:
+        try:
+            self._worker.stop()
+        finally:
+            super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_nodes([ControllerNode], "controller", args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Command-line tools of the control core: ``bench mpc`` and the model report (``scripts/mavts model``)."""

@@ -1,0 +1,1 @@
+"""ROS 2 side of the plant package: the ``plant`` node."""

@@ -1,0 +1,140 @@
+"""``scripts/mavts sim``: one offline closed-loop run, written to ``--out DIR``.
+
+Writes ``DIR/timeseries.npz`` (samples at the control rate), optional PNG figures
+(``--plots``) and, last and atomically, ``DIR/metrics.json``. Every input is
+validated before DIR is touched: bad input exits with status 2 and a message
+naming the field, and leaves no file that could pass for a result.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mavts_plant.study.controllers import ControllerUnavailable, build_controller, check_start_and_goal
+from mavts_plant.study.simulator import CONTROLLERS, SimulationSettings, simulate, stderr_progress
+
+EXIT_BAD_INPUT = 2
+EXIT_UNAVAILABLE = 1
+METRICS_FILE = "metrics.json"
+SERIES_FILE = "timeseries.npz"
+
+
+def add_common_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options shared by sim, campaign and compare."""
+    parser.add_argument("--config", default="paper_6quad", help="airframe name or YAML path (default paper_6quad)")
+    parser.add_argument("--scenario", default="paper", help="scenario name (paper, hover, short) or YAML path")
+    parser.add_argument("--no-compile", action="store_true", help="do not compile the plant step with gcc")
+    parser.add_argument("--fc-law", choices=("compiled", "core"), default="compiled",
+                        help="attitude law inside the plant's FCs (default compiled; core = the Python class)")
+    parser.add_argument("--quiet", action="store_true", help="no progress line")
+
+
+def write_json_atomic(path: Path, data: Any) -> None:
+    """Write JSON through a temporary file and rename it into place (never a half-written file)."""
+    fd, tmp = tempfile.mkstemp(dir=str(path.parent), prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(data, fh, indent=2, sort_keys=False)
+            fh.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def load_inputs(config: str, scenario: str):
+    """(airframe, scenario) or ValueError naming what is wrong."""
+    from mavts_controller.airframe import load_airframe
+
+    from mavts_plant.scenario import load_scenario
+
+    airframe = load_airframe(config)
+    sc = load_scenario(scenario)
+    return airframe, sc
+
+
+def save_series(path: Path, result) -> None:
+    arrays = result.series.as_arrays()
+    arrays["seed"] = np.array(result.settings.seed)
+    arrays["goal_position_m"] = result.realised.goal_position_m
+    arrays["goal_rotation"] = result.realised.goal_rotation
+    arrays["obstacle_centres_m"] = result.realised.obstacle_centres_m
+    arrays["obstacle_radii_m"] = result.realised.obstacle_radii_m
+    tmp = path.with_name(f".{path.name}.tmp.npz")
+    np.savez_compressed(tmp, **arrays)
+    os.replace(tmp, path)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="mavts sim", description=__doc__.splitlines()[0])
+    add_common_arguments(parser)
+    parser.add_argument("--controller", choices=CONTROLLERS, default="tube_mpc")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the start draw and disturbances (>= 0)")
+    parser.add_argument("--actuator-tau", type=float, default=None, metavar="T",
+                        help="actuator time constant T_a [s] (default: the airframe's, 0.041 s)")
+    parser.add_argument("--out", required=True, type=Path, metavar="DIR", help="output directory")
+    parser.add_argument("--plots", action="store_true", help="also write PNG figures (Figs. 8-17 style)")
+    args = parser.parse_args(argv)
+
+    try:
+        airframe, scenario = load_inputs(args.config, args.scenario)
+        settings = SimulationSettings(controller=args.controller, seed=args.seed,
+                                      actuator_time_constant_s=args.actuator_tau,
+                                      compile_plant=not args.no_compile, fc_law=args.fc_law)
+        realised = scenario.realise(args.seed)
+        controller = build_controller(args.controller, airframe, realised)
+        check_start_and_goal(controller, realised)
+        if args.out.exists() and not args.out.is_dir():
+            raise ValueError(f"--out {args.out} exists and is not a directory")
+    except ValueError as exc:
+        print(f"mavts sim: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except ControllerUnavailable as exc:
+        print(f"mavts sim: error: {exc}", file=sys.stderr)
+        return EXIT_UNAVAILABLE
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    stale = args.out / METRICS_FILE
+    if stale.exists():
+        stale.unlink()  # an old result must not survive a new (possibly failing) run
+    progress = None if args.quiet else stderr_progress(f"sim {scenario.name}/{args.controller} seed {args.seed}")
+    result = simulate(airframe, scenario, settings, controller=controller, progress=progress)
+    if progress is not None:
+        sys.stderr.write("\n")
+    from mavts_plant.study.metrics import compute_metrics
+    metrics = compute_metrics(result)
+    save_series(args.out / SERIES_FILE, result)
+    if args.plots:
+        from mavts_plant.study.plots import write_figures
+        metrics["figures"] = [p.name for p in write_figures(result, args.out)]
+    write_json_atomic(args.out / METRICS_FILE, metrics)
+    print(format_summary(metrics))
+    return 0
+
+
+def format_summary(m: dict[str, Any]) -> str:
+    cons = " ".join(f"{k}={v['min_margin']:+.3f}{'!' if v['violated'] else ''}" for k, v in m["constraints"].items())
+    clear = m["min_obstacle_clearance_m"]
+    tube = m["max_tube_excursion_ratio"]
+    med = m["mpc"]["median_solve_ms"]
+    return (f"{m['scenario']}/{m['controller']} seed {m['seed']} T_a {m['actuator_time_constant_s']:.3f} s: "
+            f"stable={m['stable']} final |p-pd|={m['final_position_error_m']:.3f} m "
+            f"|log(Rd^T R)|={m['final_attitude_error_rad']:.3f} rad "
+            f"clearance={'n/a' if clear is None else f'{clear:.3f}'} m "
+            f"tube ratio={'n/a' if tube is None else f'{tube:.2f}'} overshoot={m['position_overshoot_m']:.3f} m\n"
+            f"  margins: {cons}\n"
+            f"  mpc: {m['mpc']['solves']} solves, {m['mpc']['failures']} failures, {m['mpc']['fallbacks']} fallbacks, "
+            f"median {'n/a' if med is None else f'{med:.2f}'} ms; wall {m['wall_time_s']:.1f} s, "
+            f"RTF {m['real_time_factor']:.1f}")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""Command-line tools of Swarmlink: ``bench swarmlink`` and ``swarmlink decode``."""

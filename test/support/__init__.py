@@ -1,0 +1,1 @@
+"""Test helpers shared by the suite: project paths and environments (``project``), helper processes."""
