@@ -335,23 +335,21 @@ def test_config_validation_and_obstacle_slots(mpc: NominalMpc) -> None:
         mpc.set_constraints(two)
 
 
-def test_terminal_laws_agree_with_the_terminal_module() -> None:
-    from mavts_controller import terminal
-    g = load_airframe("paper_6quad").gains
-    w = MpcWeights(q11=g.q11, q12=g.q12, r1=g.r1, q21=g.q21, q22=g.q22, r2=g.r2, h11=g.h11,
-                   h21=g.h21, h22=g.h22, k6=g.k6, k7=g.k7, k8=g.k8, k9=g.k9)
+def test_numeric_terminal_values_equal_the_transcriptions_symbolic_ones() -> None:
+    """V_r, V_t of the terminal constraint in the NLP are the ones the warm start and fallbacks evaluate."""
+    import casadi as ca
+    w = weights()
     rng = np.random.default_rng(SEED)
     for _ in range(20):
         R, R_d = random_rotation(rng), random_rotation(rng)
-        p_e, v, om = rng.normal(size=3), rng.normal(size=3), rng.normal(size=3) * 0.5
-        x = nm.pack_state(p_e, R, v, om)
-        u = terminal_wrench(x, np.zeros(3), R_d, w, MODEL)
-        np.testing.assert_allclose(u[3:], terminal.terminal_torque(R, om, R_d, M_INERTIA, g),
-                                   atol=1e-9)
-        np.testing.assert_allclose(u[:3], terminal.terminal_force(R, p_e, v, M_T, G, g), atol=1e-9)
-        V_r, V_t = terminal_values(x, np.zeros(3), R_d, w)
-        assert V_r == pytest.approx(float(terminal.rotational_value(R, om, R_d, g)), abs=1e-12)
-        assert V_t == pytest.approx(float(terminal.translational_value(p_e, v, g)), abs=1e-12)
+        p, p_d, v, om = rng.normal(size=3), rng.normal(size=3), rng.normal(size=3), rng.normal(size=3) * 0.5
+        x = nm.pack_state(p, R, v, om)
+        prm = {"R_d": ca.DM(R_d), "p_d": ca.DM(p_d), **{k: ca.DM(getattr(w, k)) for k in ("k6", "k8", "h11",
+                                                                                           "h21", "h22")}}
+        V_r_sym, V_t_sym = npb.terminal_values(ca.DM(x), prm)
+        V_r, V_t = terminal_values(x, p_d, R_d, w)
+        assert V_r == pytest.approx(float(V_r_sym), rel=1e-12, abs=1e-14)
+        assert V_t == pytest.approx(float(V_t_sym), rel=1e-12, abs=1e-14)
 
 
 def test_symbolic_attitude_error_is_lee_sign() -> None:

@@ -1,5 +1,5 @@
 """Backend-neutral small-vector algebra, so a law is written once and runs on
-numpy arrays or CasADi SX/MX symbols (used by attitude_control and terminal).
+numpy arrays or CasADi SX/MX symbols (used by attitude_control).
 
 Each backend exposes the same functions: ``vec3``, ``hat``, ``vee``, ``mtimes``,
 ``transpose``, ``tanh``, ``dot``, ``cross``, ``norm``, ``sqrt``, ``trace``.

@@ -1,16 +1,12 @@
-"""Terminal controllers (47)-(48), (51)-(52), terminal values and sets Ω_r, Ω_t (Props. 3, 4).
+"""Terminal sets Ω_r, Ω_t of Props. 3, 4: the gain conditions and the levels ε_r, ε_t.
 
-Every law and value takes an ``ops`` backend (:mod:`array_ops`) so the same
-expressions serve numpy and CasADi SX/MX (the NMPC's terminal cost and
-constraint). Conventions match ``nmpc_terminal`` of the NMPC engineer:
+The terminal laws (47)-(48), (51)-(52) and the values V_r, V_t they decrease live once, in
+:mod:`mavts_controller.mpc.terminal` (with the sign convention of the attitude error); this module sizes the
+sets in which those laws keep the nominal input inside Ū and the nominal rate under ω̄max.
 
-* ``e = so3.attitude_error(R, R_d) = 1/2 (R^T R_d - R_d^T R)^vee`` (paper sign),
-  ``|e| = sin(theta)``; (47) ``omega_d = k6 e`` (= ``-k6 e_Lee``), so
-  ``dPsi/dt = -omega^T e = -k6 |e|^2 - omega_e^T e`` with ``omega_e = omega - omega_d``.
-* ``V_r = Psi + h11/2 |omega_e|^2``, ``Psi = 1/2 tr(I - R_d^T R)``;
+* ``V_r = Psi + h11/2 |omega_e|^2``, ``Psi = 1/2 tr(I - R_d^T R)``, ``omega_e = omega - omega_d``;
   ``Omega_r = {V_r <= eps_r}``.
-* ``V_t = 1/2 (h21 |p_e|^2 + h22 |v_e|^2)``, ``v_e = v + k8 p_e``;
-  ``Omega_t = {V_t <= eps_t^2}``.
+* ``V_t = 1/2 (h21 |p_e|^2 + h22 |v_e|^2)``, ``v_e = v + k8 p_e``; ``Omega_t = {V_t <= eps_t^2}``.
 
 Levels (ours, derived in docs/model_and_sets.md "Terminal sets")
   Invariance needs ``4 k6 k7 h11 > 1`` and ``4 k8 k9 h22 > h21`` (negative
@@ -31,62 +27,9 @@ from typing import Any
 import numpy as np
 
 from mavts_controller.airframe import Airframe, Gains, SystemModel
-from mavts_controller.array_ops import NUMPY_OPS
 
-E3 = np.array([0.0, 0.0, 1.0])
 BISECTION_STEPS = 80
 PSI_MAX = 2.0  # 1/2 tr(I - R_d^T R) <= 2 on SO(3)
-
-
-def terminal_torque(R: Any, omega: Any, R_d: Any, M_t: Any, gains: Gains, ops: Any = NUMPY_OPS) -> Any:
-    """(47)-(48): ``tau = -k7 M omega_e + omega x M omega + M domega_d`` [N m; body].
-
-    ``domega_d = k6 de``, ``de = 1/2 (dQ - dQ^T)^vee``, ``dQ = -hat(omega) R^T R_d``.
-    """
-    Q = ops.mtimes(ops.transpose(R), R_d)
-    e = ops.vee(Q)
-    omega_e = omega - gains.k6 * e
-    de = ops.vee(-ops.mtimes(ops.hat(omega), Q))
-    M_omega = ops.mtimes(M_t, omega)
-    return -gains.k7 * ops.mtimes(M_t, omega_e) + ops.cross(omega, M_omega) + gains.k6 * ops.mtimes(M_t, de)
-
-
-def terminal_force(
-    R: Any, p_e: Any, v: Any, m_t_kg: float, gravity_m_s2: float, gains: Gains, ops: Any = NUMPY_OPS
-) -> Any:
-    """(51)-(52): ``F = m R^T (-k9 v_e - k8 v - g e3)`` [N; body], ``v_e = v + k8 p_e``."""
-    v_e = v + gains.k8 * p_e
-    accel = -gains.k9 * v_e - gains.k8 * v - gravity_m_s2 * ops.vec3(0.0, 0.0, 1.0)
-    return m_t_kg * ops.mtimes(ops.transpose(R), accel)
-
-
-def rotational_value(R: Any, omega: Any, R_d: Any, gains: Gains, ops: Any = NUMPY_OPS) -> Any:
-    """``V_r = 1/2 tr(I - R_d^T R) + h11/2 |omega - k6 e|^2`` (Prop. 3)."""
-    Q = ops.mtimes(ops.transpose(R), R_d)
-    omega_e = omega - gains.k6 * ops.vee(Q)
-    return 0.5 * (3.0 - ops.trace(Q)) + 0.5 * gains.h11 * ops.dot(omega_e, omega_e)
-
-
-def translational_value(p_e: Any, v: Any, gains: Gains, ops: Any = NUMPY_OPS) -> Any:
-    """``V_t = 1/2 (h21 |p_e|^2 + h22 |v + k8 p_e|^2)`` (Prop. 4)."""
-    v_e = v + gains.k8 * p_e
-    return 0.5 * (gains.h21 * ops.dot(p_e, p_e) + gains.h22 * ops.dot(v_e, v_e))
-
-
-def rotational_stage_cost(R: Any, omega: Any, R_d: Any, tau: Any, gains: Gains, ops: Any = NUMPY_OPS) -> Any:
-    """``N_r = q11 |e|^2 + q12 |omega_e|^2 + r1 |tau|^2`` (Prop. 3 with A_r zeta_r = (e, omega_e))."""
-    e = ops.vee(ops.mtimes(ops.transpose(R), R_d))
-    omega_e = omega - gains.k6 * e
-    return gains.q11 * ops.dot(e, e) + gains.q12 * ops.dot(omega_e, omega_e) + gains.r1 * ops.dot(tau, tau)
-
-
-def translational_stage_cost(
-    R: Any, p_e: Any, v: Any, F: Any, m_t_kg: float, gravity_m_s2: float, gains: Gains, ops: Any = NUMPY_OPS
-) -> Any:
-    """``N_t = q21 |p_e|^2 + q22 |v_e|^2 + r2 |F + m_t R^T g e3|^2`` (Prop. 4)."""
-    v_e = v + gains.k8 * p_e
-    dF = F + m_t_kg * gravity_m_s2 * ops.mtimes(ops.transpose(R), ops.vec3(0.0, 0.0, 1.0))
-    return gains.q21 * ops.dot(p_e, p_e) + gains.q22 * ops.dot(v_e, v_e) + gains.r2 * ops.dot(dF, dF)
 
 
 def gyroscopic_constant(M_t: np.ndarray) -> float:

@@ -60,15 +60,7 @@ def vee_sx(S: ca.SX) -> ca.SX:
 
 
 def attitude_error_sx(R: ca.SX, R_d: ca.SX) -> ca.SX:
-    """e_R = ½(R_dᵀR − RᵀR_d)^∨ (Lee et al.; = −``so3.attitude_error(R, R_d)``).
-
-    Notes
-    -----
-    The paper writes ē_R = ½(R̄e − R̄eᵀ)^∨ with R̄e = R̄0ᵀR̄d, which is the
-    negative of this; with that sign (47) would *increase* ½tr(I − R̄e)
-    (d/dt ½tr(I − R_dᵀR) = ωᵀe_R for the e_R used here). We keep the
-    convergent sign; see ``docs/nmpc.md``.
-    """
+    """e_R = ½(R_dᵀR − RᵀR_d)^∨, symbolic; the sign convention is stated in :mod:`mavts_controller.mpc.terminal`."""
     return 0.5 * vee_sx(R_d.T @ R - R.T @ R_d)
 
 

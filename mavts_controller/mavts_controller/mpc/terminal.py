@@ -1,14 +1,17 @@
-"""Terminal laws (47)-(48), (51)-(52) and values V_r, V_t on the NMPC's state vector.
+"""The terminal laws (47)-(48), (51)-(52) and the values V_r, V_t of Props. 3, 4: their one implementation.
 
-numpy versions used by ``nmpc`` for the warm-start tail (E.1), the cold-start
-roll-out and the terminal-controller fallback. They work on the 18-vector of
-``nmpc_model`` so they agree exactly with the transcription's terminal cost
-(``nmpc_problem.terminal_values``); ``test_nmpc`` cross-checks them against
-the model engineer's ``terminal`` module where the conventions coincide.
+The NMPC uses them for the warm-start tail (E.1), the cold-start roll-out and the terminal-controller fallback;
+they work on the 18-vector of :mod:`mavts_controller.mpc.model`, and the transcription's terminal constraint
+(``problem.terminal_values``) is the same V_r, V_t written symbolically (``test_nmpc`` checks they agree). The
+sets Ω_r, Ω_t these laws keep invariant are sized in :mod:`mavts_controller.terminal`.
 
-Sign convention: ``e_R = ½(R_dᵀR − RᵀR_d)^∨`` (Lee et al.), for which
-``d/dt ½tr(I − R_dᵀR) = ωᵀe_R``; with ω_d = −k6 e_R (47) this decreases. The
-paper's ē_R (R̄e = R̄ᵀR̄d) is the negative; docs/nmpc.md explains.
+Sign convention of the attitude error (the only place it is stated)
+-------------------------------------------------------------------
+``e_R = ½(R_dᵀR − RᵀR_d)^∨`` (Lee et al.), the negative of the paper's ē_R = ½(R̄e − R̄eᵀ)^∨ with
+R̄e = R̄ᵀR̄d and of ``so3.attitude_error(R, R_d)``. With it ``d/dt ½tr(I − R_dᵀR) = ωᵀe_R``, so (47) written
+as ``ω_d = −k6 e_R`` makes ½tr(I − R_dᵀR) decrease; with the paper's sign taken literally, (47) would make it
+grow (a sign slip like those PAPER-NOTES lists; ``test_paper_sign_of_e_R_would_diverge`` shows it). Everything that
+evaluates (47)-(48) or V_r, numeric or symbolic (``model.attitude_error_sx``), uses this e_R.
 """
 
 from __future__ import annotations
