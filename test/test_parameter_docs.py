@@ -1,4 +1,4 @@
-"""The README's parameter tables are what the nodes declare (generated, never edited by hand)."""
+"""The parameter tables of docs/nodes.md are what the nodes declare (generated, never edited by hand)."""
 from __future__ import annotations
 
 import subprocess
@@ -9,13 +9,27 @@ import pytest
 
 pytestmark = pytest.mark.ros
 REPO = Path(__file__).resolve().parent.parent
+NODE_DOC = REPO / "docs" / "nodes.md"
 
 
-def test_readme_parameter_tables_are_current(ros_env: dict[str, str]) -> None:
+def test_node_doc_parameter_tables_are_current(ros_env: dict[str, str]) -> None:
     result = subprocess.run([sys.executable, "-m", "mavts_controller.nodes.node_param_docs"], env=ros_env,
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
-    readme = (REPO / "README.md").read_text()
-    assert result.stdout in readme, "regenerate: python -m mavts_controller.nodes.node_param_docs --write README.md"
-    for name in ("tilt_cos_min", "feedback_rate_hz", "can_log_path", "actuator_time_constant_s", "rate_hz"):
-        assert f"`{name}`" in readme
+    doc = NODE_DOC.read_text()
+    assert result.stdout in doc, "regenerate: python -m mavts_controller.nodes.node_param_docs --write docs/nodes.md"
+    for name in ("tilt_cos_min", "feedback_rate_hz", "can_log_path", "actuator_time_constant_s", "rate_hz",
+                 "goal_position_m", "settle_s"):
+        assert f"`{name}`" in doc
+    for executable in ("decision", "controller", "plant", "swarmlink", "vehicle_bridge", "operator", "recorder"):
+        assert f"### `{executable}` (" in doc
+
+
+def test_check_mode_flags_a_stale_table(ros_env: dict[str, str], tmp_path: Path) -> None:
+    stale = tmp_path / "nodes.md"
+    stale.write_text(NODE_DOC.read_text().replace("`feedback_rate_hz` | `100.0`", "`feedback_rate_hz` | `99.0`"))
+    command = [sys.executable, "-m", "mavts_controller.nodes.node_param_docs", "--check", "--write"]
+    bad = subprocess.run([*command, str(stale)], env=ros_env, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 1 and "stale" in bad.stderr
+    good = subprocess.run([*command, str(NODE_DOC)], env=ros_env, capture_output=True, text=True, timeout=120)
+    assert good.returncode == 0, good.stderr

@@ -1,9 +1,18 @@
-"""``scripts/mavts model --config NAME [--json FILE]``: derived model quantities vs the paper.
+"""``scripts/mavts model --config NAME [--json FILE] [--markdown]``: derived model quantities vs the paper.
 
 Prints m_t, M_t (8), w_c, l_i, B (13), T_m, L_c, U_w (Lemma 1), L1, L2, L3,
 the disturbance bounds (31), every tube radius (Prop. 2), the tightened sets
-(43)-(44) and the terminal levels, each next to the paper's value where the
-paper gives one. ``--json`` writes the same numbers (keys in ``JSON_KEYS``).
+(43)-(44), the constraints the NMPC imposes and the terminal levels, each
+next to the paper's value where the paper gives one. ``--json`` writes the
+same numbers (keys in ``JSON_KEYS``); ``--markdown`` prints them as the table
+the docs' generated blocks use (``mavts_controller.tools.doc_blocks``).
+
+The ``nmpc`` and ``terminal`` sections come from the calls the controller
+makes when it builds the NMPC (``mpc.configure`` and ``terminal_levels`` with
+the NMPC's weights, as in ``algorithm.TubeMpcController``), so they are the
+numbers the NMPC uses. ``tightened.tilt_cos_band_tube_policy`` is the band of
+the tube module's own policy (``tightening.tilt_margin_fraction``); the NMPC
+uses it only when the airframe's ``mpc.options`` has no ``tilt_margin``.
 """
 from __future__ import annotations
 
@@ -16,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from mavts_controller.airframe import build_system_model, load_airframe
+from mavts_controller.mpc import configure
 from mavts_controller.terminal import terminal_levels
 from mavts_controller.tube import tightened_sets, tube_analysis
 from mavts_controller.wrench_set import admissible_wrench_set, max_torque_radius
@@ -33,10 +43,62 @@ PAPER_VALUES = {
     "tube.attitude_error": 0.1563,
     "tube.position_m": 0.3033,
     "obstacle_inflation_m": 0.3033,
+    "horizon_steps": 7,
+    "sample_s": 0.1,
+    "state_tilt_cos_band": [0.8, 0.85],
+}
+# Row labels of the Markdown tables: dotted report key -> (quantity, unit).
+LABELS = {
+    "m_t_kg": ("total mass m_t (8)", "kg"),
+    "T_m_N": ("largest vehicle thrust T_m", "N"),
+    "L_c": ("joint range L_c (14)", ""),
+    "F_m_h_N": ("U_w: S5 horizontal radius F_m,h (Lemma 1)", "N"),
+    "F_m_z_N": ("U_w: S5 vertical half-height F_m,z", "N"),
+    "F_z_centre_N": ("U_w: S5 vertical centre (hover force)", "N"),
+    "tau_m_Nm": ("U_w: S7 radius τ_m", "N m"),
+    "paper.tau_m_of_paper_S5_in_our_check_Nm": ("τ_m our check allows for the paper's S5", "N m"),
+    "L1": ("Lipschitz constant L1 (36)", "1/s"),
+    "L2": ("L2 (38), per unit ‖e‖", "m/s²"),
+    "L3": ("Lipschitz constant L3 (39)", "kg m²/s"),
+    "omega_max_rad_s": ("rate bound ω_max", "rad/s"),
+    "disturbance.b_0t_m_s2": ("effective translational disturbance b_0t", "m/s²"),
+    "disturbance.b_0r_rad_s2": ("effective rotational disturbance b_0r", "rad/s²"),
+    "disturbance.delta_R": ("vehicle tracking bound Δ_R (Lemma 3), assumed", ""),
+    "disturbance.delta_R_prop1": ("Δ_R guaranteed by Prop. 1 with our gains", ""),
+    "disturbance.L_F_N": ("force error bound L_F = n T_m Δ_R", "N"),
+    "disturbance.L_tau_Nm": ("torque error bound L_τ", "N m"),
+    "disturbance.b_t_m_s2": ("b_t (31)", "m/s²"),
+    "disturbance.b_r_rad_s2": ("b_r (31)", "rad/s²"),
+    "disturbance.translational_W_m_s2": ("translational budget W = b_t + L2 L_R", "m/s²"),
+    "tube.attitude_error": ("attitude tube ‖e‖ ≤ L_R (41)", ""),
+    "tube.attitude_angle_rad": ("attitude tube as an angle θ_max", "rad"),
+    "tube.angular_velocity_rad_s": ("rate tube", "rad/s"),
+    "tube.position_m": ("position tube (41)", "m"),
+    "tube.velocity_m_s": ("velocity tube", "m/s"),
+    "tube.force_N": ("force tube Δ_F", "N"),
+    "tube.torque_Nm": ("torque tube Δ_τ", "N m"),
+    "tightened.omega_bar_max_rad_s": ("tightened rate bound ω̄_max = ω_max − rate tube", "rad/s"),
+    "tightened.tilt_cos_band_tube_policy": ("tube policy band (tilt_margin_fraction), not the NMPC's", ""),
+    "tightened.tilt_cos_margin_tube": ("literal tilt tightening 2 sin(θ_max/2)", ""),
+    "tightened.tilt_band_literal_empty": ("literal tightened tilt band empty", ""),
+    "tightened.force_tightening_N": ("force taken off U_w", "N"),
+    "tightened.torque_tightening_Nm": ("torque taken off U_w", "N m"),
+    "tightened.input_tightening_complete": ("input tightening by the full tube", ""),
+    "nmpc.state_tilt_cos_band": ("tilt band a ≤ e3ᵀR0e3 ≤ b of the state", ""),
+    "nmpc.tilt_cos_band": ("nominal tilt band the NMPC imposes", ""),
+    "nmpc.tilt_margin": ("margin of the nominal tilt band (mpc.options.tilt_margin)", ""),
+    "nmpc.omega_bar_max_rad_s": ("nominal rate bound the NMPC imposes", "rad/s"),
+    "nmpc.obstacle_inflation_m": ("obstacle inflation (43)", "m"),
+    "nmpc.F_bar_m_h_N": ("nominal S̄5 horizontal radius", "N"),
+    "nmpc.tau_bar_m_Nm": ("nominal S̄7 radius τ̄_m", "N m"),
+    "nmpc.horizon_steps": ("horizon N", ""),
+    "nmpc.sample_s": ("sample time δt", "s"),
+    "terminal.eps_r": ("terminal level ε_r (Prop. 3)", ""),
+    "terminal.eps_t": ("terminal level ε_t (Prop. 4)", ""),
 }
 JSON_KEYS = (
     "m_t_kg", "M_t_kg_m2", "w_c_m", "vehicle_positions_m", "l_m", "B", "T_m_N", "L_c",
-    "F_m_h_N", "F_m_z_N", "tau_m_Nm", "L1", "L2", "L3", "omega_max_rad_s", "tube",
+    "F_m_h_N", "F_m_z_N", "tau_m_Nm", "L1", "L2", "L3", "omega_max_rad_s", "tube", "nmpc", "terminal",
 )
 
 
@@ -48,7 +110,10 @@ def build_report(config: str) -> dict[str, Any]:
     ta = tube_analysis(model, af, ws)
     r = ta.radii
     tight = tightened_sets(af, ws, r)
-    eps_r, eps_t = terminal_levels(model, af, ws, r, tight)
+    # The NMPC's own numbers, by the calls TubeMpcController makes.
+    numbers = configure.tightened_numbers(model, af, ws, r)
+    eps_r, eps_t = terminal_levels(model, af, ws, r, numbers, configure.mpc_weights(af))
+    cons = configure.mpc_constraints(af, numbers, eps_r, eps_t, ())
     paper_set_tau = max_torque_radius(model, af, 35.0, 42.0, model.weight_N) if af.name == "paper_6quad" else None
     d = ta.disturbance
     return {
@@ -98,14 +163,25 @@ def build_report(config: str) -> dict[str, Any]:
             "F_z_centre_N": tight.F_z_centre_N,
             "tau_bar_m_Nm": tight.tau_bar_m_Nm,
             "omega_bar_max_rad_s": tight.omega_bar_max_rad_s,
-            "tilt_cos_band": list(tight.tilt_cos_band),
+            "tilt_cos_band_tube_policy": list(tight.tilt_cos_band),
             "tilt_cos_margin_tube": tight.tilt_cos_margin_tube,
             "tilt_band_literal_empty": tight.tilt_band_literal_empty,
             "force_tightening_N": tight.force_tightening_N,
             "torque_tightening_Nm": tight.torque_tightening_Nm,
             "input_tightening_complete": tight.input_tightening_complete,
         },
-        "terminal": {"eps_r": eps_r, "eps_t": eps_t},
+        "nmpc": {
+            "tilt_cos_band": [cons.tilt_cos_min, cons.tilt_cos_max],
+            "state_tilt_cos_band": [af.limits.tilt_cos_min, af.limits.tilt_cos_max],
+            "tilt_margin": cons.tilt_cos_min - af.limits.tilt_cos_min,
+            "omega_bar_max_rad_s": cons.omega_max_rad_s,
+            "obstacle_inflation_m": cons.obstacle_inflation_m,
+            "F_bar_m_h_N": cons.force_h_radius_N,
+            "tau_bar_m_Nm": cons.torque_max_Nm,
+            "horizon_steps": af.mpc.horizon_steps,
+            "sample_s": af.mpc.sample_s,
+        },
+        "terminal": {"eps_r": cons.eps_r, "eps_t": cons.eps_t},
         # The paper's numbers belong to its six-vehicle airframe only.
         "paper": (
             dict(PAPER_VALUES, tau_m_of_paper_S5_in_our_check_Nm=paper_set_tau)
@@ -136,6 +212,30 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
+def lookup(rep: dict[str, Any], key: str) -> Any:
+    """The report's value at a dotted key (``tube.position_m``); KeyError names the key."""
+    value: Any = rep
+    for part in key.split("."):
+        if not isinstance(value, dict) or part not in value:
+            raise KeyError(f"the model report has no '{key}' (known: {', '.join(LABELS)})")
+        value = value[part]
+    return value
+
+
+def paper_value(rep: dict[str, Any], key: str) -> Any:
+    """The paper's value for a dotted key, or "" where the paper gives none."""
+    paper = rep["paper"]
+    return paper.get(key, paper.get(key.split(".", 1)[-1], "")) if not key.startswith("paper.") else ""
+
+
+def _rows(rep: dict[str, Any]) -> list[tuple[str, Any]]:
+    rows = [(k, rep[k]) for k in ("T_m_N", "L_c", "F_m_h_N", "F_m_z_N", "F_z_centre_N", "tau_m_Nm", "L1", "L2", "L3",
+                                  "omega_max_rad_s")]
+    for section in ("disturbance", "tube", "tightened", "nmpc", "terminal"):
+        rows += [(f"{section}.{k}", v) for k, v in rep[section].items()]
+    return rows
+
+
 def print_report(rep: dict[str, Any], out: Any = None) -> None:
     """Human-readable table: ours | paper (to ``out``, default stdout)."""
     out = sys.stdout if out is None else out
@@ -144,19 +244,53 @@ def print_report(rep: dict[str, Any], out: Any = None) -> None:
     w(f"MAVTS model report: {rep['config']}\n")
     for key in ("m_t_kg", "M_t_kg_m2", "w_c_m", "vehicle_positions_m", "l_m", "B"):
         w(f"{key}:\n{_fmt(rep[key])}\n" if isinstance(rep[key], list) else f"{key}: {_fmt(rep[key])}\n")
-    w(f"{'quantity':34s} {'ours':>14s} {'paper':>10s}\n")
-    rows = [(k, rep[k]) for k in ("T_m_N", "L_c", "F_m_h_N", "F_m_z_N", "F_z_centre_N", "tau_m_Nm", "L1", "L2", "L3", "omega_max_rad_s")]
-    rows += [(f"disturbance.{k}", v) for k, v in rep["disturbance"].items()]
-    rows += [(f"tube.{k}", v) for k, v in rep["tube"].items()]
-    rows += [(f"tightened.{k}", v) for k, v in rep["tightened"].items()]
-    rows += [(f"terminal.{k}", v) for k, v in rep["terminal"].items()]
-    for k, v in rows:
-        short = k.split(".", 1)[-1] if k.startswith("tightened.") else k
-        pv = paper.get(k, paper.get(short, ""))
-        w(f"{k:34s} {_fmt(v):>14s} {_fmt(pv):>10s}\n")
+    w(f"{'quantity':38s} {'ours':>16s} {'paper':>12s}\n")
+    for k, v in _rows(rep):
+        w(f"{k:38s} {_fmt(v):>16s} {_fmt(paper_value(rep, k)):>12s}\n")
+    w("(nmpc.tilt_cos_band is the band the NMPC imposes on the nominal; tightened.tilt_cos_band_tube_policy is "
+      "the tube module's tilt_margin_fraction policy, used only without mpc.options.tilt_margin)\n")
     if "tau_m_of_paper_S5_in_our_check_Nm" in paper:
         w(f"(the paper's S5 (35 N, 42 N, centre m_t g) admits tau_m <= "
           f"{paper['tau_m_of_paper_S5_in_our_check_Nm']:.4g} N m by our support-function check; paper 15.2)\n")
+
+
+def _cell(value: Any) -> str:
+    """A value as a Markdown table cell: 4 significant digits, bands as [lo, hi]."""
+    if isinstance(value, (bool, np.bool_)):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    if isinstance(value, list) and all(isinstance(v, (int, float)) for v in value):
+        return "[" + ", ".join(_cell(float(v)) for v in value) + "]"
+    return str(value)
+
+
+def markdown_table(rep: dict[str, Any], keys: list[str] | tuple[str, ...] | None = None) -> str:
+    """The report's figures at ``keys`` (default: every labelled one) as a Markdown table.
+
+    Raises
+    ------
+    KeyError
+        For a key the report or ``LABELS`` does not have.
+    """
+    keys = [k for k in LABELS if _has(rep, k)] if keys is None else list(keys)
+    lines = [f"| {rep['config']} | key | ours | paper |", "| --- | --- | --- | --- |"]
+    for key in keys:
+        if key not in LABELS:
+            raise KeyError(f"no label for '{key}'; add it to model_report.LABELS")
+        label, unit = LABELS[key]
+        value, paper = lookup(rep, key), paper_value(rep, key)
+        suffix = f" {unit}" if unit else ""
+        lines.append(f"| {label} | `{key}` | {_cell(value)}{suffix} | {_cell(paper) + suffix if paper != '' else '—'} |")
+    return "\n".join(lines) + "\n"
+
+
+def _has(rep: dict[str, Any], key: str) -> bool:
+    try:
+        lookup(rep, key)
+    except KeyError:
+        return False
+    return True
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -164,13 +298,17 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="mavts model", description=__doc__.splitlines()[0])
     parser.add_argument("--config", required=True, help="airframe name (paper_6quad, prototype_3quad) or YAML path")
     parser.add_argument("--json", metavar="FILE", help="also write the numbers as JSON")
+    parser.add_argument("--markdown", action="store_true", help="print the figures as a Markdown table instead")
     args = parser.parse_args(argv)
     try:
         rep = build_report(args.config)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
-    print_report(rep)
+    if args.markdown:
+        print(markdown_table(rep), end="")
+    else:
+        print_report(rep)
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(_finite(rep), fh, indent=2, allow_nan=False)

@@ -1,0 +1,144 @@
+"""``scripts/mavts docs [--check] [FILE ...]``: regenerate the generated blocks of the docs.
+
+A doc cites a figure of the model report or of a benchmark only inside a
+block between two markers; this module writes the block's body from the code
+(model report) or from the benchmark's ``--json`` output kept next to the doc,
+so that no doc disagrees with ``scripts/mavts model``::
+
+    <!-- generated: model paper_6quad tube.position_m tube.attitude_error -->
+    (table written by model_report.markdown_table)
+    <!-- end generated -->
+
+    <!-- generated: bench docs/results/bench_mpc.json -->
+    (table of the benchmark's figures: value, unit, target)
+    <!-- end generated -->
+
+The kinds are ``model CONFIG KEY...`` (dotted keys of ``model_report``; see
+``model_report.LABELS``) and ``bench FILE`` (a path relative to the repository
+root). ``--check`` writes nothing and exits 1 naming every stale block; without
+FILE every ``*.md`` of the repository is visited. The node parameter tables
+have their own generator (``mavts_controller.nodes.node_param_docs``, it needs
+the ROS environment); ``scripts/mavts docs`` runs it too unless ``--no-nodes``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any, Callable
+
+from mavts_controller.tools import model_report
+
+REPO = Path(__file__).resolve().parents[3]
+END = "<!-- end generated -->"
+BLOCK = re.compile(r"(<!-- generated: (?P<spec>[^>]*?) -->\n)(?P<body>.*?)(" + re.escape(END) + ")", re.S)
+SKIP_DIRS = {".venv", "ros2_ws", "runs", ".git", ".cache", "node_modules"}
+NODE_DOC = "docs/nodes.md"
+
+
+def repo_docs(root: Path = REPO) -> list[Path]:
+    """Every ``*.md`` of the repository outside virtual env, workspace and run output."""
+    return sorted(p for p in root.rglob("*.md") if not SKIP_DIRS & set(p.relative_to(root).parts))
+
+
+class Renderer:
+    """Renders block bodies; caches one model report per airframe."""
+
+    def __init__(self, root: Path = REPO) -> None:
+        self.root = root
+        self._reports: dict[str, dict[str, Any]] = {}
+        self._kinds: dict[str, Callable[[list[str]], str]] = {"model": self.model, "bench": self.bench}
+
+    def render(self, spec: str) -> str:
+        """The body for a marker's ``spec`` (``kind args...``); ValueError for a bad spec."""
+        kind, *args = spec.split()
+        if kind not in self._kinds:
+            raise ValueError(f"generated block kind '{kind}' unknown; known: {sorted(self._kinds)}")
+        return self._kinds[kind](args)
+
+    def model(self, args: list[str]) -> str:
+        """``model CONFIG KEY...``: the model report's figures at those keys."""
+        if len(args) < 2:
+            raise ValueError(f"a model block needs 'model CONFIG KEY...', got {args}")
+        config, keys = args[0], args[1:]
+        if config not in self._reports:
+            self._reports[config] = model_report.build_report(config)
+        try:
+            table = model_report.markdown_table(self._reports[config], keys)
+        except KeyError as exc:
+            raise ValueError(str(exc.args[0])) from exc
+        return f"{table}\n(`scripts/mavts model --config {config}`; regenerate with `scripts/mavts docs`)\n"
+
+    def bench(self, args: list[str]) -> str:
+        """``bench FILE``: the figures of a benchmark's ``--json`` output."""
+        if len(args) != 1:
+            raise ValueError(f"a bench block needs 'bench FILE', got {args}")
+        path = self.root / args[0]
+        if not path.is_file():
+            raise ValueError(f"bench block: no file {args[0]}")
+        doc = json.loads(path.read_text())
+        lines = ["| figure | measured | unit | target |", "| --- | --- | --- | --- |"]
+        for name, fig in doc["figures"].items():
+            lines.append(f"| `{name}` | {_number(fig['value'])} | {fig.get('unit', '')} | {fig.get('target', '')} |")
+        setting = {k: v for k, v in doc.items() if not isinstance(v, (dict, list))}
+        details = {k: v for section in ("extra", "details") for k, v in doc.get(section, {}).items()
+                   if not isinstance(v, (dict, list))}
+        text = "\n".join(lines) + f"\n\nFrom `{args[0]}`"
+        text += "".join(f", {k} {_number(v)}" for k, v in setting.items()) + ".\n"
+        if details:
+            text += "Details: " + ", ".join(f"{k} {_number(v)}" for k, v in details.items()) + ".\n"
+        return text
+
+
+def _number(value: Any) -> str:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return str(value)
+    return f"{value:.3g}" if abs(value) < 1000 else f"{value:.0f}"
+
+
+def updated(text: str, renderer: Renderer) -> str:
+    """``text`` with every generated block's body rendered anew."""
+    return BLOCK.sub(lambda m: m.group(1) + renderer.render(m.group("spec")) + m.group(4), text)
+
+
+def stale_blocks(text: str, renderer: Renderer) -> list[str]:
+    """Specs of the blocks whose body differs from what the code gives now."""
+    return [m.group("spec") for m in BLOCK.finditer(text) if m.group("body") != renderer.render(m.group("spec"))]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI entry point (see module docstring)."""
+    parser = argparse.ArgumentParser(prog="mavts docs", description=__doc__.splitlines()[0])
+    parser.add_argument("files", nargs="*", type=Path, help="docs to visit (default: every *.md of the repository)")
+    parser.add_argument("--check", action="store_true", help="write nothing; exit 1 if a block is stale")
+    parser.add_argument("--no-nodes", action="store_true", help="skip the node parameter tables")
+    args = parser.parse_args(argv)
+    renderer = Renderer()
+    stale = []
+    for path in args.files or repo_docs():
+        text = path.read_text(encoding="utf-8")
+        try:
+            if args.check:
+                stale += [f"{path}: {spec}" for spec in stale_blocks(text, renderer)]
+            elif (new := updated(text, renderer)) != text:
+                path.write_text(new, encoding="utf-8")
+                print(f"updated {path}")
+        except ValueError as exc:
+            print(f"error: {path}: {exc}", file=sys.stderr)
+            return 2
+    if not args.no_nodes:
+        node_args = ["--check"] if args.check else []
+        proc = subprocess.run([sys.executable, "-m", "mavts_controller.nodes.node_param_docs", *node_args,
+                               "--write", str(REPO / NODE_DOC)], check=False)
+        if proc.returncode:
+            stale.append(f"{NODE_DOC}: node parameters")
+    for item in stale:
+        print(f"stale: {item}", file=sys.stderr)
+    return 1 if stale else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
