@@ -32,6 +32,7 @@ from mavts_controller.wrench_set import admissible_wrench_set, max_torque_radius
 
 # Values printed by the paper for its simulation airframe (sec. 5.1).
 PAPER_VALUES = {
+    "m_t_kg": 11.726,
     "F_m_h_N": 35.0,
     "F_m_z_N": 42.0,
     "tau_m_Nm": 15.2,
@@ -50,6 +51,8 @@ PAPER_VALUES = {
 # Row labels of the Markdown tables: dotted report key -> (quantity, unit).
 LABELS = {
     "m_t_kg": ("total mass m_t (8)", "kg"),
+    "M_0_kg_m2": ("load inertia M0 (homogeneous box)", "kg m²"),
+    "M_t_kg_m2": ("inertia M_t (8) about the system COM", "kg m²"),
     "T_m_N": ("largest vehicle thrust T_m", "N"),
     "L_c": ("joint range L_c (14)", ""),
     "F_m_h_N": ("U_w: S5 horizontal radius F_m,h (Lemma 1)", "N"),
@@ -119,6 +122,7 @@ def build_report(config: str) -> dict[str, Any]:
     return {
         "config": af.name,
         "m_t_kg": model.m_t_kg,
+        "M_0_kg_m2": np.asarray(af.load.inertia_kg_m2).tolist(),
         "M_t_kg_m2": np.asarray(model.M_t_kg_m2).tolist(),
         "w_c_m": np.asarray(model.w_c_m).tolist(),
         "vehicle_positions_m": np.asarray(model.vehicle_positions_m).tolist(),
@@ -260,6 +264,10 @@ def _cell(value: Any) -> str:
         return "yes" if value else "no"
     if isinstance(value, float):
         return f"{value:.4g}"
+    matrix = np.asarray(value) if isinstance(value, list) else None
+    if matrix is not None and matrix.ndim == 2 and matrix.shape[0] == matrix.shape[1] \
+            and np.allclose(matrix, np.diag(np.diag(matrix))):
+        return "diag(" + ", ".join(_cell(float(v)) for v in np.diag(matrix)) + ")"
     if isinstance(value, list) and all(isinstance(v, (int, float)) for v in value):
         return "[" + ", ".join(_cell(float(v)) for v in value) + "]"
     return str(value)
