@@ -44,7 +44,7 @@ gains:                                  # ours; Prop. 2 conditions checked in tu
   k4: 80.0
   k6: 1.0
   k7: 2.0
-  k8: 0.3                               # ours: terminal v_d = -k8 p_e slow enough to brake inside U_w (was 0.8: 1.65 m overshoot)
+  k8: 0.3                               # ours: terminal v_d = -k8 p_e slow enough to brake inside U_w (k8 = 0.8 overshoots the goal by 1.65 m)
   k9: 1.6
   h11: 1.0
   h21: 1.0

@@ -98,7 +98,7 @@ def declare_parameters(node: Node, specs: Sequence[ParamSpec]) -> dict[str, Any]
 
 
 def parameter_table_markdown(specs: Sequence[ParamSpec]) -> str:
-    """The README's parameter table of one node."""
+    """The parameter table of one node (docs/nodes.md)."""
     rows = ["| parameter | default | unit | range | meaning |", "| --- | --- | --- | --- | --- |"]
     for spec in specs:
         bound = ", ".join(spec.choices) if spec.choices else (

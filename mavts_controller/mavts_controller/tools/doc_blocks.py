@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import subprocess
 import sys
@@ -41,7 +42,11 @@ NODE_DOC = "docs/nodes.md"
 
 def repo_docs(root: Path = REPO) -> list[Path]:
     """Every ``*.md`` of the repository outside virtual env, workspace and run output."""
-    return sorted(p for p in root.rglob("*.md") if not SKIP_DIRS & set(p.relative_to(root).parts))
+    found = []
+    for folder, dirs, files in os.walk(root):
+        dirs[:] = [d for d in dirs if d not in SKIP_DIRS]
+        found += [Path(folder, f) for f in files if f.endswith(".md")]
+    return sorted(found)
 
 
 class Renderer:
