@@ -1,6 +1,6 @@
-# The paper scenario with the start attitude nudged into the tube-MPC's tightened tilt band:
+# The paper scenario with the start attitude nudged towards the middle of the tilt band:
 # rotation vector 0.41 (1,1,0) instead of 0.4 (1,1,0) (tilt cos 0.8365 instead of 0.8442, which the
-# current tightening [0.81, 0.84] rejects; docs/study_results.md section 1). Everything else as paper.yaml.
+# paper's 0.4 puts 0.0058 below the band's upper edge; docs/scenarios.md). Everything else as paper.yaml.
 #  - tilt band [0.8, 0.85] of Sec. 5.1.1 (Fig. 7's caption says [0.7, 0.85]; PAPER-NOTES 1);
 #  - z4 of R0(0) = exp(z4^) exp(0.4 (1,1,0)^) read as a random yaw about e3 (PAPER-NOTES 5);
 #  - goal R = exp(-0.6 (1/sqrt2, 1/sqrt2, 0)^) = rotation vector (-0.4243, -0.4243, 0).
