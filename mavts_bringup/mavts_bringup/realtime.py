@@ -4,9 +4,9 @@ The control path is plant -> controller -> Swarmlink: the setpoint frame of a
 tick goes out when a load-state sample has crossed three Python processes.
 Under the default scheduler (SCHED_OTHER) on a 2-core machine these share the
 cores with the recorder, the operator, the decision node and the NMPC worker,
-and the tick-to-tick jitter on the bus was 4-7 ms p99 (target 2 ms). Running
-the control path under SCHED_FIFO, as a real-time control computer would, gave
-1.9 ms (docs/hil.md, "Real-time scheduling").
+and the tick-to-tick jitter on the bus is 4-7 ms p99 (target 2 ms). Running
+the control path under SCHED_FIFO, as a real-time control computer would, gives
+under 2 ms (docs/hil.md, "Real-time scheduling"; figures in docs/results.md).
 
 Linux keeps 5 % of every second for non-real-time tasks
 (/proc/sys/kernel/sched_rt_runtime_us), so a runaway node cannot lock the machine.

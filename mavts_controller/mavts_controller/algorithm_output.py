@@ -28,10 +28,10 @@ from mavts_controller.wrench_set import WrenchSet
 # The commanded body rate omega_d of (23) sent to the vehicles. False: zero.
 # True: the finite difference of successive commanded attitudes (one tick late).
 # Off because that difference mostly differentiates the feedback's answer to the
-# disturbance redrawn every 10 ms: on the paper scenario it made the vehicles'
+# disturbance redrawn every 10 ms: on the paper scenario it makes the vehicles'
 # attitude move faster than their commands (median z-axis rate 0.9 vs 0.6 rad/s)
-# and destabilised the loop from T_a = 0.061 s; without it the same seeds are
-# stable up to T_a = 0.07 s (mavts_plant/docs/study_results.md, section 0b).
+# and destabilises the loop from T_a = 0.061 s; without it the same seeds are
+# stable up to T_a = 0.07 s (mavts_controller/docs/nmpc.md, D3c).
 BODY_RATE_FEEDFORWARD = False
 
 

@@ -55,7 +55,7 @@ def yield_to_the_feedback_path() -> int | None:
     Swarmlink) must be able to preempt the 10 Hz planner. At equal
     SCHED_FIFO priority a solve (1.5-6 ms) keeps its core while a
     control-path process that wakes up waits for a free one. (On the 2-core
-    test machine the HIL jitter did not change measurably: docs/hil.md.)
+    test machine the HIL jitter does not change measurably: docs/hil.md.)
     Lowering one's own priority needs no privilege. Returns the new priority
     (0: SCHED_OTHER), None when the process was not real-time.
     """
