@@ -258,18 +258,18 @@ def print_report(rep: dict[str, Any], out: Any = None) -> None:
           f"{paper['tau_m_of_paper_S5_in_our_check_Nm']:.4g} N m by our support-function check; paper 15.2)\n")
 
 
-def _cell(value: Any) -> str:
-    """A value as a Markdown table cell: 4 significant digits, bands as [lo, hi]."""
+def _cell(value: Any, fmt: str = ".4g") -> str:
+    """A value as a Markdown table cell: 4 significant digits (``fmt``), bands as [lo, hi]."""
     if isinstance(value, (bool, np.bool_)):
         return "yes" if value else "no"
     if isinstance(value, float):
-        return f"{value:.4g}"
+        return f"{value:{fmt}}"
     matrix = np.asarray(value) if isinstance(value, list) else None
     if matrix is not None and matrix.ndim == 2 and matrix.shape[0] == matrix.shape[1] \
             and np.allclose(matrix, np.diag(np.diag(matrix))):
-        return "diag(" + ", ".join(_cell(float(v)) for v in np.diag(matrix)) + ")"
+        return "diag(" + ", ".join(_cell(float(v), fmt) for v in np.diag(matrix)) + ")"
     if isinstance(value, list) and all(isinstance(v, (int, float)) for v in value):
-        return "[" + ", ".join(_cell(float(v)) for v in value) + "]"
+        return "[" + ", ".join(_cell(float(v), fmt) for v in value) + "]"
     return str(value)
 
 
@@ -289,7 +289,8 @@ def markdown_table(rep: dict[str, Any], keys: list[str] | tuple[str, ...] | None
         label, unit = LABELS[key]
         value, paper = lookup(rep, key), paper_value(rep, key)
         suffix = f" {unit}" if unit else ""
-        lines.append(f"| {label} | `{key}` | {_cell(value)}{suffix} | {_cell(paper) + suffix if paper != '' else '—'} |")
+        shown_paper = _cell(paper, "g") + suffix if paper != "" else "—"
+        lines.append(f"| {label} | `{key}` | {_cell(value)}{suffix} | {shown_paper} |")
     return "\n".join(lines) + "\n"
 
 
