@@ -1,6 +1,6 @@
 """Docs, docstrings, comments and YAML comments state the present.
 
-No issue numbers, no times of day (hh:mm) and no "History" headings: the story of a change lives in git log. The scan reads Markdown
+No issue numbers, no times of day (hh:mm), no team roles (a role name followed by "engineer") and no "History" headings: the story of a change lives in git log. The scan reads Markdown
 whole, Python docstrings and comments (not code or test data: slices like
 ``x[12:15]`` and candump timestamps are no times of day) and the comments of
 YAML files.
@@ -22,6 +22,8 @@ SKIP_DIRS = {".venv", "ros2_ws", "runs", ".git", ".cache", "build", "install", "
 ISSUE = re.compile(r"\bissues?\s*#?\s*\d+", re.I)
 # hh:mm as a time of day: not part of a slice, a longer number, a timestamp or a ratio chain.
 TIME_OF_DAY = re.compile(r"(?<![\w\[:.#/-])(?:[01]?\d|2[0-3]):[0-5]\d(?![\w:\]]|\.\d)")
+# Who did what: the team's roles (a user persona such as "a controls engineer" is not one).
+TEAM_ROLE = re.compile(r"\b(?:NMPC|model|plant|HIL|Swarmlink|test|CAN)[ -]engineer'?s?\b", re.I)
 HISTORY_HEADING = re.compile(r"^[ \t]*#+[ \t]*history\b|^[ \t]*history[ \t]*\n[ \t]*-{3,}", re.I | re.M)
 
 
@@ -60,9 +62,9 @@ def yaml_comments(text: str) -> list[tuple[int, str]]:
 
 
 def offences(text: str) -> list[tuple[int, str]]:
-    """(line within ``text``, match) of what tells history: issue numbers, times of day, History headings."""
+    """(line within ``text``, match) of what tells history: issue numbers, times of day, team roles, History."""
     return sorted((text.count("\n", 0, m.start()), m.group(0))
-                  for pattern in (ISSUE, TIME_OF_DAY, HISTORY_HEADING) for m in pattern.finditer(text))
+                  for pattern in (ISSUE, TIME_OF_DAY, TEAM_ROLE, HISTORY_HEADING) for m in pattern.finditer(text))
 
 
 def hits(text: str) -> list[str]:
@@ -91,6 +93,9 @@ def prose_of_the_project() -> list[tuple[str, int, str]]:
     ("12:34:56.789 a log time stamp", []),
     ("the history of the rotor speeds (HistoryPolicy.KEEP_LAST)", []),
     ("a 3:1 ratio of 1.5:2 and the key tube.position_m:", []),
+    ("owned and tuned by the NMPC engineer", ["NMPC engineer"]),
+    ("the model engineer's modules", ["model engineer's"]),
+    ("the margins a controls engineer watches", []),
 ])
 def test_the_patterns_catch_history_and_spare_look_alikes(text, expected):
     assert hits(text) == expected
