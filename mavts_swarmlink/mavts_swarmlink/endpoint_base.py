@@ -6,6 +6,7 @@ from collections import Counter
 
 import can
 
+from mavts_swarmlink.bus import BUS_ERRORS
 from mavts_swarmlink.codec import FrameCodec
 from mavts_swarmlink.frames import Frame
 from mavts_swarmlink.protocol import COUNTER_MODULO, Kind
@@ -62,7 +63,9 @@ class EndpointBase:
         """Received frames by outcome (Reason.value), plus 'incomplete' groups."""
         self.tx_frames = 0
         self.tx_errors = 0
-        """Frames python-can refused to send (e.g. a full socketcan queue)."""
+        """Frames python-can refused to send (a full socketcan queue, a bus that is down)."""
+        self.rx_errors = 0
+        """Receives that raised (a bus that went away); the poll stops there and the frames wait."""
         self._tx_counters: dict[tuple[Kind, int], int] = {}
         self._next_heartbeat_s = start_time_s
 
@@ -86,8 +89,8 @@ class EndpointBase:
         for frame in frames:
             try:
                 self.bus.send(to_message(frame, now_s))
-            except can.CanError:
-                self.tx_errors += 1
+            except BUS_ERRORS:
+                self.tx_errors += 1  # the frame is lost; the next tick or period sends a fresh one
             else:
                 sent += 1
         self.tx_frames += sent
@@ -104,7 +107,11 @@ class EndpointBase:
             raise RuntimeError("this endpoint has no bus: call handle() with each received frame")
         handled = 0
         while handled < max_frames:
-            message = self.bus.recv(timeout=0.0)
+            try:
+                message = self.bus.recv(timeout=0.0)
+            except BUS_ERRORS:
+                self.rx_errors += 1
+                break
             if message is None:
                 break
             self.handle(message, receive_time_s(message, now_s) if rx_timestamps else now_s)

@@ -98,12 +98,17 @@ def _counters_to_msg(entry: LinkHealth, counters) -> LinkHealth:
 
 
 def link_health_to_msg(vehicles: Iterable[VehicleLinkHealth], bus_counters, stamp: Time, to_time,
-                       channel: str) -> LinkHealthArray:
-    """``to_time`` turns the link's clock (monotonic seconds) into a ROS Time."""
+                       channel: str, bus_online: bool = True, tx_errors: int = 0,
+                       bus_reopens: int = 0) -> LinkHealthArray:
+    """``to_time`` turns the link's clock (monotonic seconds) into a ROS Time.
+
+    ``bus_online``, ``tx_errors`` and ``bus_reopens`` go into the ``bus`` entry (node_id 255).
+    """
     message = LinkHealthArray()
     message.header.stamp = stamp
     message.header.frame_id = channel
-    message.bus = _counters_to_msg(LinkHealth(node_id=BUS_NODE_ID, online=True), bus_counters)
+    message.bus = _counters_to_msg(LinkHealth(node_id=BUS_NODE_ID, online=bool(bus_online),
+                                              tx_errors=int(tx_errors), bus_reopens=int(bus_reopens)), bus_counters)
     for health in vehicles:
         heartbeat = health.heartbeat
         entry = LinkHealth(node_id=health.vehicle_id, online=health.online,

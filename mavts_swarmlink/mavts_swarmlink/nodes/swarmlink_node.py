@@ -10,7 +10,10 @@ mode: IDLE disarms the vehicles, any other mode arms them with that mode
 arrives), ``swarmlink/link_health`` (mavts_msgs/LinkHealthArray) and, with
 ``publish_raw_frames``, every frame on ``swarmlink/can_frames``
 (mavts_msgs/CanFrame). ``can_log_path`` writes the traffic with python-can's
-writers (``.log`` candump, ``.asc``, ``.blf``).
+writers (``.log`` candump, ``.asc``, ``.blf``). A bus that goes away is
+reopened with a bounded back-off (:class:`mavts_swarmlink.bus.ReopeningBus`);
+link health's ``bus`` entry says whether it is up, how often it was reopened
+and how many frames it refused to send.
 
 The protocol lives in :mod:`mavts_swarmlink.load_link`; this node converts.
 """
@@ -33,7 +36,7 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from mavts_msgs.msg import CanFrame, LinkHealthArray, LoadReference, VehicleSetpointArray, VehicleTelemetryArray
-from mavts_swarmlink.bus import open_bus
+from mavts_swarmlink.bus import open_reopening_bus
 from mavts_swarmlink.bus_tap import TappedBus
 from mavts_swarmlink.frames import Telemetry
 from mavts_swarmlink.load_link import LinkConfig, LoadLink
@@ -63,7 +66,7 @@ class SwarmlinkNode(Node):
         self._raw_pub = self.create_publisher(CanFrame, "swarmlink/can_frames", DIAGNOSTIC_QOS) \
             if values["publish_raw_frames"] else None
         try:
-            bus = open_bus(bus_config(values))
+            bus, self._bus_state = open_reopening_bus(bus_config(values), on_change=self._on_bus_change)
             config = LinkConfig(vehicle_ids=tuple(int(v) for v in values["vehicle_ids"]),
                                 max_thrust_n=values["max_thrust_n"])
         except (ValueError, OSError) as error:
@@ -88,6 +91,12 @@ class SwarmlinkNode(Node):
         self._command_period_s = values["command_period_s"]
         self.get_logger().info(f"swarmlink on {values['can_interface']}:{self._channel}, vehicles "
                                f"{list(config.vehicle_ids)}, log {values['can_log_path'] or 'off'}")
+
+    def _on_bus_change(self, up: bool, why: str) -> None:
+        if up:
+            self.get_logger().info(f"CAN bus {self._channel} is back: {why}")
+        else:
+            self.get_logger().error(f"CAN bus {self._channel} went away ({why}); reopening with back-off")
 
     def _on_raw_frame(self, frame, is_rx: bool) -> None:
         self._raw_pub.publish(can_frame_to_msg(frame, is_rx, self.get_clock().now().to_msg(), self._channel))
@@ -133,7 +142,8 @@ class SwarmlinkNode(Node):
     def _on_health(self) -> None:
         self._health_pub.publish(link_health_to_msg(
             self._link.vehicles.values(), self._link.counters, self.get_clock().now().to_msg(),
-            lambda t_s: seconds_to_ros_time(self._clock_offset_s, t_s), self._channel))
+            lambda t_s: seconds_to_ros_time(self._clock_offset_s, t_s), self._channel,
+            bus_online=self._bus_state.up, tx_errors=self._link.tx_errors, bus_reopens=self._bus_state.reopens))
 
     def destroy_node(self) -> None:
         try:

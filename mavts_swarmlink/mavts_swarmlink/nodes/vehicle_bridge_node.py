@@ -8,7 +8,9 @@ on ``plant/vehicle_commands`` (mavts_msgs/VehicleSetpointArray: the latest
 valid setpoint, the vehicle-side failsafe setpoint, or motors off), and sends
 each vehicle's heartbeat and telemetry built from ``plant/vehicle_states``
 (mavts_msgs/VehicleTelemetryArray). The protocol and the failsafe live in
-:mod:`mavts_swarmlink.vehicle_endpoint`.
+:mod:`mavts_swarmlink.vehicle_endpoint`. A bus that goes away is reopened
+with a bounded back-off (:class:`mavts_swarmlink.bus.ReopeningBus`); the
+endpoints count the frames it refuses to send.
 """
 from __future__ import annotations
 
@@ -19,7 +21,7 @@ from mavts_controller.nodes.node_params import CONTROL_QOS, ParameterError, Para
 from rclpy.node import Node
 
 from mavts_msgs.msg import VehicleSetpointArray, VehicleTelemetryArray
-from mavts_swarmlink.bus import open_bus
+from mavts_swarmlink.bus import open_reopening_bus
 from mavts_swarmlink.endpoint_base import receive_time_s
 from mavts_swarmlink.nodes.bus_params import BUS_PARAMETERS, bus_config
 from mavts_swarmlink.nodes.conversions import reports_from_msg, setpoint_to_msg
@@ -38,7 +40,7 @@ class VehicleBridgeNode(Node):
         values = declare_parameters(self, PARAMETERS)
         config = dict(values, can_log_path="")  # the load side logs the bus; one log is the capture
         try:
-            self._bus = open_bus(bus_config(config))
+            self._bus, _ = open_reopening_bus(bus_config(config), on_change=self._on_bus_change)
             now = time.monotonic()
             # One bus (one CAN controller) for all simulated vehicles: the bridge reads each
             # frame once and offers it to every endpoint; the endpoints transmit on it.
@@ -56,6 +58,12 @@ class VehicleBridgeNode(Node):
         self.create_timer(1.0 / values["rate_hz"], self._on_timer)
         self.get_logger().info(f"vehicle bridge for vehicles {[e.vehicle_id for e in self._endpoints]} on "
                                f"{values['can_interface']}:{values['can_channel']}")
+
+    def _on_bus_change(self, up: bool, why: str) -> None:
+        if up:
+            self.get_logger().info(f"CAN bus is back: {why}")
+        else:
+            self.get_logger().error(f"CAN bus went away ({why}); reopening with back-off")
 
     def _on_states(self, message: VehicleTelemetryArray) -> None:
         self._reports.update(reports_from_msg(message))
