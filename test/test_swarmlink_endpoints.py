@@ -7,7 +7,7 @@ from pathlib import Path
 
 import can
 import pytest
-from mavts_swarmlink.bus import BusConfig, open_bus, socketcan_available
+from mavts_swarmlink.bus import BusConfig, ReopeningBus, open_bus, open_reopening_bus, socketcan_available
 from mavts_swarmlink.endpoint_base import receive_time_s
 from mavts_swarmlink.frames import Setpoint
 from mavts_swarmlink.load_link import LinkConfig, LoadLink
@@ -248,6 +248,73 @@ def test_send_errors_are_counted_not_raised() -> None:
         assert link.tx_errors == 5 and link.tx_frames == 0
     finally:
         bus.shutdown()
+
+
+class BrokenBus(can.BusABC):
+    """A bus whose every receive raises, as SocketCAN's does when its device goes away."""
+
+    def __init__(self) -> None:
+        super().__init__(channel="broken")
+        self.receives = 0
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        raise can.CanOperationError("Failed to transmit: No such device", 19)
+
+    def _recv_internal(self, timeout: float | None):
+        self.receives += 1
+        raise can.CanOperationError("Failed to receive: No such device", 19)
+
+
+def test_a_receive_error_is_counted_and_never_escapes() -> None:
+    bus = BrokenBus()
+    try:
+        link = LoadLink(bus=bus)
+        assert link.poll(0.0) == [] and link.rx_errors == 1 and bus.receives == 1
+        vehicle = VehicleEndpoint(VehicleConfig(1), bus=bus)
+        assert vehicle.poll(0.0) == [] and vehicle.rx_errors == 1
+        assert vehicle.send_due(0.0, REPORT) == 0 and vehicle.tx_errors == 4  # heartbeat + 3 telemetry frames
+    finally:
+        bus.shutdown()
+
+
+def test_a_bus_that_went_away_is_reopened_with_a_bounded_back_off() -> None:
+    clock = {"now": 0.0}
+    opened: list[float] = []
+    refuse_until = {"s": 0.0}
+    changes: list[bool] = []
+
+    def opener() -> can.BusABC:
+        opened.append(clock["now"])
+        if clock["now"] < refuse_until["s"]:
+            raise OSError(19, "No such device")
+        return BrokenBus() if len(opened) == 1 else can.Bus(interface="virtual", channel="swarmlink-reopen")
+
+    bus = ReopeningBus(opener, lambda: clock["now"], lambda up, why: changes.append(up))
+    refuse_until["s"] = 2.0
+    try:
+        assert bus.up and bus.recv(timeout=0.0) is None  # the receive raises: the bus is gone
+        assert not bus.up and changes == [False] and bus.failures == 1
+        with pytest.raises(can.CanOperationError, match="bus is down"):
+            bus.send(can.Message(arbitration_id=0x02F, data=bytes(4)))
+        for step in range(300):  # poll at 100 Hz for 3 s
+            clock["now"] = round(0.01 * step, 9)
+            bus.recv(timeout=0.0)
+        # Retries after 0.1 s, then 0.2, 0.4, 0.8, then every 1 s: the first at or after 2.0 s opens.
+        assert opened == pytest.approx([0.0, 0.1, 0.3, 0.7, 1.5, 2.5])
+        assert bus.up and bus.reopens == 1 and changes == [False, True] and bus.failures == 5
+        assert "No such device" in bus.last_error
+    finally:
+        bus.shutdown()
+
+
+def test_a_reopening_bus_logs_across_reopens(tmp_path: Path) -> None:
+    log = tmp_path / "capture.log"
+    bus, reopening = open_reopening_bus(BusConfig(channel="swarmlink-reopen-log", log_path=str(log)))
+    with open_bus(BusConfig(channel="swarmlink-reopen-log")) as peer:
+        LoadLink(bus=bus).send_tick(setpoints((1,)), 0.0)
+        assert peer.recv(timeout=1.0) is not None and reopening.up
+    bus.shutdown()
+    assert len(list(can.CanutilsLogReader(str(log)))) == 3
 
 
 def test_open_bus_configuration(tmp_path: Path) -> None:

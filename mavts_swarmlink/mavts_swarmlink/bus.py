@@ -221,7 +221,7 @@ class ReopeningBus:
         if self.bus is not None:
             return True
         now_s = self._clock()
-        if now_s < self._retry_s:
+        if now_s < self._retry_s - 1e-9:  # a retry due at exactly this poll is not put off by rounding
             return False
         try:
             self.bus = self._opener()

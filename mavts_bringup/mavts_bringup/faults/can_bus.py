@@ -226,17 +226,18 @@ class FaultyBus(can.BusABC):
         self._shuffled = []
 
     def _add_garbage(self, now_s: float) -> None:
-        burst = self.injector.active(FaultKind.GARBAGE, now_s)
-        if burst is None:
-            return
-        due = int((now_s - burst.start_s) * burst.rate_hz) + 1 - self._garbage_sent.get(burst, 0)
+        # Garbage frame k of a burst is due at start_s + k / rate_hz; each poll delivers every frame due by
+        # then, so a burst that ends between two polls is still delivered whole.
         rng = self.injector.rng
-        for _ in range(max(0, due)):
-            frame_id = rng.randrange(0x800)
-            self.injector.record("garbage", frame_id)
-            self._pending.append(can.Message(arbitration_id=frame_id, is_extended_id=False, is_rx=True,
-                                             data=bytes(rng.randrange(256) for _ in range(rng.randint(0, 8)))))
-        self._garbage_sent[burst] = self._garbage_sent.get(burst, 0) + max(0, due)
+        for burst in (f for f in self.injector.faults if f.kind is FaultKind.GARBAGE and f.start_s <= now_s):
+            total = math.ceil(round((burst.end_s - burst.start_s) * burst.rate_hz, 6))
+            due = min(total, math.floor(round((now_s - burst.start_s) * burst.rate_hz, 6)) + 1)
+            for _ in range(due - self._garbage_sent.get(burst, 0)):
+                frame_id = rng.randrange(0x800)
+                self.injector.record("garbage", frame_id)
+                self._pending.append(can.Message(arbitration_id=frame_id, is_extended_id=False, is_rx=True,
+                                                 data=bytes(rng.randrange(256) for _ in range(rng.randint(0, 8)))))
+            self._garbage_sent[burst] = max(due, self._garbage_sent.get(burst, 0))
 
     def shutdown(self) -> None:
         try:
