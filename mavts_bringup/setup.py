@@ -7,6 +7,9 @@ from setuptools import find_packages, setup
 
 PACKAGE_NAME = "mavts_bringup"
 
+# The fault harness's CAN injector as a python-can interface (can_interface:=mavts_faulty).
+CAN_INTERFACES = ["mavts_faulty = mavts_bringup.faults.can_interface:FaultyVirtualBus"]
+
 # Executables: name -> module:function.
 CONSOLE_SCRIPTS = [
     "operator = mavts_bringup.nodes.operator_node:main",
@@ -30,5 +33,5 @@ setup(
     description="The MAVTS HIL system brought up: graph table, launch file, operator and recorder nodes, "
                 "real-time scheduling, HIL metrics and plots.",
     license="Apache-2.0",
-    entry_points={"console_scripts": CONSOLE_SCRIPTS},
+    entry_points={"console_scripts": CONSOLE_SCRIPTS, "can.interface": CAN_INTERFACES},
 )

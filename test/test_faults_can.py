@@ -150,3 +150,61 @@ def test_a_fault_outside_its_bounds_is_refused() -> None:
         CanFault(FaultKind.GONE, 1.0, 1.0)
     with pytest.raises(ValueError, match="unknown endpoints"):
         CanRig({"vehicle9": ()}, seed=0)
+
+
+@pytest.mark.ros
+def test_the_nodes_survive_send_errors_and_a_vanished_bus(ros_env: dict[str, str], tmp_path: Path) -> None:
+    """swarmlink_hil on the injector's python-can interface: SIGUSR1 starts send errors, then a 1 s outage."""
+    pytest.importorskip("rclpy", reason="rclpy comes with the ROS environment (scripts/mavts test)")
+    import os
+    import signal
+
+    from mavts_controller.nodes.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS
+    from ros_harness import client_node, installed_executable, node_process, spin_until
+
+    from mavts_msgs.msg import FlightMode, LinkHealthArray, LoadReference, VehicleSetpoint, VehicleSetpointArray
+
+    env = dict(ros_env, MAVTS_CAN_FAULTS="send_error:0.5,gone:1.0")
+    command = [installed_executable(env, "mavts_swarmlink", "swarmlink_hil"), "--ros-args", "-r", "__ns:=/f",
+               "-p", "can_interface:=mavts_faulty", "-p", "can_channel:=test_faults_can", "-p", "health_rate_hz:=20.0"]
+    log = tmp_path / "swarmlink_hil.log"
+    with node_process(command, env, log) as process, \
+            client_node("faults_can_client", int(env["ROS_DOMAIN_ID"])) as (node, executor):
+        commands: list[VehicleSetpointArray] = []
+        health: list[LinkHealthArray] = []
+        node.create_subscription(VehicleSetpointArray, "/f/plant/vehicle_commands", commands.append, CONTROL_QOS)
+        node.create_subscription(LinkHealthArray, "/f/swarmlink/link_health", health.append, DIAGNOSTIC_QOS)
+        setpoints = node.create_publisher(VehicleSetpointArray, "/f/controller/setpoints", CONTROL_QOS)
+        reference = node.create_publisher(LoadReference, "/f/reference", COMMAND_QOS)
+        reference.publish(LoadReference(mode=FlightMode(mode=FlightMode.FLIGHT)))
+        tick = {"n": 0}
+
+        def tracking() -> bool:
+            assert process.poll() is None, log.read_text()[-3000:]
+            message = VehicleSetpointArray(tick=tick["n"])
+            for vehicle_id in (1, 2, 3):
+                setpoint = VehicleSetpoint(vehicle_id=vehicle_id, thrust_n=10.0 + vehicle_id)
+                setpoint.attitude.w = 1.0
+                message.setpoints.append(setpoint)
+            setpoints.publish(message)
+            tick["n"] += 1
+            last = commands[-1].setpoints if commands else []
+            return (len(last) == 3 and [s.thrust_n for s in last] == pytest.approx([11.0, 12.0, 13.0], abs=1e-2)
+                    and bool(health) and health[-1].bus.online and all(n.online for n in health[-1].nodes))
+
+        def seen(condition) -> bool:
+            tracking()
+            return bool(health) and condition(health[-1])
+
+        assert spin_until(executor, tracking, 30.0), log.read_text()[-3000:]
+        os.killpg(process.pid, signal.SIGUSR1)  # send errors for 0.5 s
+        assert spin_until(executor, lambda: seen(lambda h: h.bus.tx_errors > 0), 10.0)
+        assert spin_until(executor, lambda: seen(lambda h: not all(n.online for n in h.nodes)), 10.0)
+        assert spin_until(executor, tracking, 10.0), log.read_text()[-3000:]
+        os.killpg(process.pid, signal.SIGUSR1)  # the bus is gone for 1 s
+        assert spin_until(executor, lambda: seen(lambda h: not h.bus.online), 10.0)
+        assert spin_until(executor, lambda: tracking() and health[-1].bus.bus_reopens >= 1, 15.0), \
+            log.read_text()[-3000:]
+        assert process.poll() is None
+    text = log.read_text()
+    assert "went away" in text and "is back" in text and "Traceback" not in text, text[-3000:]

@@ -109,11 +109,15 @@ class Injector:
             self.record(f"gone_{operation}")
             raise can.CanOperationError(f"Failed to {operation}: No such device", errno.ENODEV)
 
-    def open(self, channel: str) -> "FaultyBus":
-        """A new bus for this endpoint on the virtual ``channel``; OSError (ENODEV) while the bus is gone."""
+    def refuse_open_if_gone(self, channel: str) -> None:
+        """OSError (ENODEV) while the bus is gone, as opening a missing SocketCAN device raises."""
         if self.active(FaultKind.GONE, self.clock()) is not None:
             self.record("gone_open")
             raise OSError(errno.ENODEV, f"CAN device {channel!r} does not exist")
+
+    def open(self, channel: str) -> "FaultyBus":
+        """A new bus for this endpoint on the virtual ``channel`` (see :meth:`refuse_open_if_gone`)."""
+        self.refuse_open_if_gone(channel)
         return FaultyBus(can.Bus(interface="virtual", channel=channel), self)
 
 
