@@ -75,8 +75,8 @@ def _drain(bus: can.BusABC) -> list[can.Message]:
 
 def test_the_injector_drops_flips_and_duplicates_what_it_says() -> None:
     CLOCK["now"] = 0.5
-    faults = (CanFault(FaultKind.DROP, 0.0, 1.0, probability=0.3), CanFault(FaultKind.BITFLIP, 0.0, 1.0, probability=0.3),
-              CanFault(FaultKind.DUPLICATE, 0.0, 1.0, probability=0.3))
+    faults = tuple(CanFault(kind, 0.0, 1.0, probability=0.3)
+                   for kind in (FaultKind.DROP, FaultKind.BITFLIP, FaultKind.DUPLICATE))
     injector, faulty, peer = _pair(faults)
     try:
         sent = [can.Message(arbitration_id=0x100 + i, data=bytes([i, 0, 0, 0]), is_extended_id=False)

@@ -106,7 +106,8 @@ def _tx_refusals(action: str):
         if not injected["vehicle1"] and not any(NodeMode.FAILSAFE in s.modes.values() for s in rig.timeline):
             problems.append("no FAILSAFE")
         queued = sum(_injected(rig, "queued").values())
-        return problems, f"{sum(injected.values())} sends refused ({queued} queued first), all counted", \
+        first = f" after {queued} queued" if queued else ""
+        return problems, f"{sum(injected.values())} sends refused{first}, all counted in tx_errors", \
             sum(injected.values())
     return check
 
@@ -118,7 +119,8 @@ def _gone(rig: CanRig, start_s: float, end_s: float) -> tuple[list[str], str, in
             problems.append(f"{name}: bus failed {bus.failures} times, reopened {bus.reopens}")
     up_again = next((s.time_s for s in rig.timeline if s.time_s >= end_s and all(s.bus_up.values())), None)
     if up_again is None or up_again - end_s > MAX_REOPEN_BACKOFF_S + DT_S + 1e-9:
-        problems.append(f"buses up again at {up_again} s, more than the {MAX_REOPEN_BACKOFF_S} s back-off after {end_s} s")
+        problems.append(f"buses up again at {up_again} s: more than the {MAX_REOPEN_BACKOFF_S} s back-off "
+                        f"after {end_s} s")
     refused = sum(e.tx_errors for e in rig.endpoints().values())
     reopens = sum(b.reopens for b in rig.buses.values())
     attempts = sum(_injected(rig, "gone_open").values())
