@@ -32,6 +32,7 @@ from __future__ import annotations
 import math
 import subprocess
 import threading
+import time
 from collections.abc import Sequence
 from dataclasses import replace
 
@@ -40,7 +41,8 @@ import numpy as np
 
 from mavts_controller import solver_cache
 from mavts_controller.airframe import Airframe, Gains, build_system_model
-from mavts_controller.algorithm_output import ControlDiagnostics, ControlOutput, NominalPlan, build_output
+from mavts_controller.algorithm_output import ControlDiagnostics, ControlOutput, NominalPlan, VehicleFault, build_output
+from mavts_controller.allocation import Allocator
 from mavts_controller.feedback import NominalPoint, ancillary_wrench_sx
 from mavts_controller.mpc import configure
 from mavts_controller.mpc import model as nm
@@ -51,6 +53,8 @@ from mavts_controller.solver_cache import BufferedCall
 from mavts_controller.state import LoadReference, LoadState, VehicleState
 from mavts_controller.terminal import terminal_levels
 from mavts_controller.tube import compute_tube
+from mavts_controller.vehicle_health import HealthSettings, VehicleFailure, VehicleHealthMonitor
+from mavts_controller.vehicle_loss import DEFAULT_FRACTIONS, LossConfiguration, loss_configurations, select
 from mavts_controller.wrench_set import admissible_wrench_set
 
 SAMPLE_TIME_TOLERANCE_S = 1e-9
@@ -101,6 +105,11 @@ class TubeMpcController:
         self.constraints = configure.mpc_constraints(airframe, self.tightened, eps_r, eps_t,
                                                      obstacles)
         self.mpc = NominalMpc(self.nominal_model, self.constraints, self.weights, config)
+        self.allocator = Allocator(self.model, airframe, self.wrench_set)
+        self.health: VehicleHealthMonitor | None = None  # watching the vehicles: prepare_vehicle_loss()
+        self.loss_configurations: dict[tuple[int, float], LossConfiguration] = {}
+        self.vehicle_fault: VehicleFault | None = None
+        self.unhandled_failures: list[VehicleFailure] = []  # confirmed, but no configuration to switch to
         self.compile_errors: list[str] = []  # compiled nominal Functions that run in CasADi's VM instead
         m = self.nominal_model
         self._knot = self._buffered(knot_function(m, config.sample_s), config.codegen)
@@ -129,6 +138,47 @@ class TubeMpcController:
         constraints = replace(self.constraints, obstacles=tuple(obstacles))
         self.mpc.set_constraints(constraints)
         self.constraints = constraints
+
+    def prepare_vehicle_loss(self, settings: HealthSettings | None = None,
+                             fractions: tuple[float, ...] = DEFAULT_FRACTIONS) -> float:
+        """Derive every single-vehicle loss case now and watch the vehicles' thrust from then on.
+
+        Build time, not loop time: U_w (Lemma 1), tube, tightened sets, terminal levels and an
+        allocator for each vehicle at each fraction of T_m (``vehicle_loss``). Each tick,
+        ``feedback`` then compares the thrust every vehicle reports with the thrust it was
+        commanded (``vehicle_health``); a confirmed failure switches the controller to the
+        matching case (:meth:`vehicle_fault`, ``ControlDiagnostics.failed_vehicle``). Returns the
+        time it took [s].
+        """
+        start = time.perf_counter()
+        self.loss_configurations = loss_configurations(self.model, self.airframe, self.weights,
+                                                       self.constraints.obstacles, self.wrench_set, fractions)
+        if settings is None:
+            settings = HealthSettings(time_constant_s=self.airframe.vehicle.actuator_time_constant_s)
+        self.health = VehicleHealthMonitor(self.model.n, settings)
+        return time.perf_counter() - start
+
+    def _watch_vehicles(self, vehicle_states: Sequence[VehicleState], t_s: float) -> None:
+        """Health check of one tick; on a confirmed failure, switch sets and allocation (no rebuild)."""
+        assert self.health is not None
+        last = self._last_commands
+        commanded = None if last is None else [c.thrust_N for c in last[1]]
+        for failure in self.health.update(t_s, [v.thrust_N for v in vehicle_states], commanded):
+            case = select(self.loss_configurations, failure.vehicle, failure.capacity) \
+                if self.vehicle_fault is None else None  # the cases cover one failed vehicle
+            if case is None:
+                self.unhandled_failures.append(failure)
+                continue
+            start = time.perf_counter()
+            constraints = replace(case.constraints, obstacles=self.constraints.obstacles)
+            self.mpc.set_constraints(constraints)
+            self.constraints = constraints
+            self.wrench_set, self.tube, self.tightened = case.wrench_set, case.tube, case.tightened
+            self.allocator = case.allocator
+            self.health.expect(failure.vehicle, case.thrust_fraction if case.thrust_fraction > 0.0 else None)
+            self.vehicle_fault = VehicleFault(vehicle=failure.vehicle, detected_t_s=failure.t_s,
+                                              capacity=failure.capacity, thrust_fraction=case.thrust_fraction,
+                                              switch_s=time.perf_counter() - start)
 
     def reset(self) -> None:
         """Forget the nominal: the next solve re-initialises ζ̄ = ζ."""
@@ -211,6 +261,8 @@ class TubeMpcController:
             plan = self._plan
         if plan is None:
             raise RuntimeError("feedback() before the first solve_mpc(): no nominal yet")
+        if self.health is not None:
+            self._watch_vehicles(vehicle_states, t_s)
         j, ds = self._segment(plan, t_s)
         if j < plan.inputs.shape[0]:  # the usual case: the flow from knot j is part of the call below
             x_from, u_bar = plan.states[j], plan.inputs[j]

@@ -17,7 +17,7 @@ from typing import Protocol
 import numpy as np
 
 from mavts_controller.airframe import Airframe, SystemModel
-from mavts_controller.allocation import allocate, vehicle_commands
+from mavts_controller.allocation import Allocator, vehicle_commands
 from mavts_controller.feedback import NominalPoint
 from mavts_controller.mpc.configure import TightenedNumbers
 from mavts_controller.mpc.types import MpcConstraints, MpcSolution
@@ -44,6 +44,28 @@ class ControllerSets(Protocol):
     tube: TubeRadii
     tightened: TightenedNumbers
     constraints: MpcConstraints
+    allocator: Allocator
+    vehicle_fault: "VehicleFault | None"
+
+
+@dataclass(frozen=True)
+class VehicleFault:
+    """The vehicle failure the controller has reconfigured for (``TubeMpcController``).
+
+    Attributes
+    ----------
+    vehicle : index of the failed vehicle.
+    detected_t_s : control time of the tick that confirmed the failure [s].
+    capacity : reported / expected thrust seen then [-].
+    thrust_fraction : the precomputed case switched to (0 = lost rotors) [-].
+    switch_s : wall time the switch of sets and allocation took [s].
+    """
+
+    vehicle: int
+    detected_t_s: float
+    capacity: float
+    thrust_fraction: float
+    switch_s: float
 
 
 @dataclass(frozen=True)
@@ -91,6 +113,9 @@ class ControlDiagnostics:
     attitude_error, position_error_m, velocity_error_m_s, rate_error_rad_s :
         tracking errors ‖e‖ = sin θ̃, ‖p̃‖, ‖ṽ‖, ‖ω0 − R0ᵀR̄0ω̄0‖.
     inside_tube : every tracking error within its radius of Prop. 2.
+    failed_vehicle : index of the vehicle the sets and allocation exclude or limit (-1: none).
+    failed_thrust_fraction : its thrust limit as a fraction of T_m (1: none failed).
+    failure_detected_t_s : when the failure was confirmed [s] (NaN: none).
     """
 
     t_s: float
@@ -122,6 +147,9 @@ class ControlDiagnostics:
     velocity_error_m_s: float
     rate_error_rad_s: float
     inside_tube: bool
+    failed_vehicle: int = -1
+    failed_thrust_fraction: float = 1.0
+    failure_detected_t_s: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -168,13 +196,19 @@ def build_output(ctrl: ControllerSets, load_state: LoadState,
     of the commanded attitudes (else zero).
     """
     del vehicle_states  # the allocation is open-loop in the vehicles' attitude ((45)-(46))
-    alloc = allocate(F_0d, tau_0d, ctrl.model, ctrl.airframe)
+    alloc = ctrl.allocator.allocate(F_0d, tau_0d)
     yaw = _yaw_of(load_state.rotation)
     if BODY_RATE_FEEDFORWARD and previous is not None and t_s - previous[0] > 0.0:
         commands = vehicle_commands(alloc, load_state.rotation, yaw, previous[1],
                                     t_s - previous[0])
     else:
         commands = vehicle_commands(alloc, load_state.rotation, yaw)
+    fault = ctrl.vehicle_fault
+    if fault is not None and fault.thrust_fraction > 0.0:
+        # a weakened vehicle gives thrust_fraction of its command: ask for the allocated thrust / fraction
+        c = commands[fault.vehicle]
+        commands[fault.vehicle] = VehicleCommand.trusted(c.rotation_cmd, c.body_rate_cmd_rad_s,
+                                                         c.thrust_N / fault.thrust_fraction)
     c = ctrl.constraints
     ws = ctrl.wrench_set
     tight = ctrl.tightened
@@ -218,6 +252,8 @@ def build_output(ctrl: ControllerSets, load_state: LoadState,
         nominal_margin_z_N=tight.F_bar_m_z_N - abs(F_bar[2] + tight.F_z_centre_N),
         nominal_margin_tau_Nm=tight.tau_bar_m_Nm - _norm(tau_bar),
         allocation_feasible=bool(alloc.feasible), allocation_residual=float(np.linalg.norm(alloc.residual)),
-        inside_tube=bool(inside), **errors)
+        inside_tube=bool(inside), **errors,
+        **({} if fault is None else {"failed_vehicle": fault.vehicle, "failed_thrust_fraction": fault.thrust_fraction,
+                                     "failure_detected_t_s": fault.detected_t_s}))
     return ControlOutput(commands=list(commands), nominal=nominal, tube=tube, diagnostics=diag,
                          thrust_vectors_N=np.asarray(alloc.thrust_vectors_N, float))

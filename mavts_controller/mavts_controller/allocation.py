@@ -85,14 +85,25 @@ class AllocationResult:
 class Allocator:
     """Pre-computed allocation for one system model (warm-started between calls)."""
 
-    def __init__(self, model: SystemModel, airframe: Airframe, wrench_set: "WrenchSet | None" = None) -> None:
+    def __init__(self, model: SystemModel, airframe: Airframe, wrench_set: "WrenchSet | None" = None,
+                 thrust_limits_N: ArrayLike | None = None) -> None:
+        """``thrust_limits_N`` (n,) gives each vehicle its own T_m [N] (a failed vehicle 0, which
+        then gets no thrust and no share of the minimum-norm solution); None: T_m for all.
+        ``wrench_set`` must then be the U_w of those limits (``wrench_set.admissible_wrench_set``)."""
         self._model, self._airframe = model, airframe
         self.wrench_set = wrench_set  # U_w for the fallback; computed on first need if None
         self.n = model.n
         self.B = np.array(model.B)
         self.Bt3 = self.B.T.reshape(self.n, 3, 6)  # B_i^T blocks
-        self.B_pinv = np.linalg.pinv(self.B)
-        self.T_m = airframe.vehicle.max_thrust_N
+        if thrust_limits_N is None:
+            self.T_m = np.full(self.n, airframe.vehicle.max_thrust_N)
+            B_active = self.B
+        else:
+            self.T_m = np.array(thrust_limits_N, dtype=float).reshape(self.n)
+            # the minimum-norm solution and the dual's start use only vehicles that can thrust
+            B_active = self.B * np.repeat(self.T_m > 0.0, 3)[None, :]
+        self.thrust_limits_N = self.T_m.copy()
+        self.B_pinv = np.linalg.pinv(B_active)
         self.T_m_sq_N2 = self.T_m**2
         cos_a = airframe.joint_cos_min
         self.tan_a = math.sqrt(1.0 - cos_a * cos_a) / cos_a
@@ -101,7 +112,7 @@ class Allocator:
         self.inv_weight_sq = 1.0 / (w * w)  # regulariser metric for lam
         self.lam = np.zeros(6)
         self.eye6 = np.eye(6)
-        self.BBt_inv = np.linalg.inv(self.B @ self.B.T)
+        self.BBt_inv = np.linalg.inv(B_active @ B_active.T)
 
     def _gradient_norm(self, u: FloatArray, lam: FloatArray) -> float:
         P, _ = self._project(self.Bt3 @ lam, False)
@@ -141,11 +152,12 @@ class Allocator:
         if np.any(big):
             idx = np.nonzero(big)[0]
             ph = P[idx] / norm[idx, None]
+            T_m = self.T_m[idx]
             if want_jacobian:
-                JB = (self.T_m / norm[idx])[:, None, None] * (np.eye(3) - ph[:, :, None] * ph[:, None, :])
+                JB = (T_m / norm[idx])[:, None, None] * (np.eye(3) - ph[:, :, None] * ph[:, None, :])
                 Jc = JB @ J[idx]
                 J[idx] = 0.5 * (Jc + np.transpose(Jc, (0, 2, 1)))
-            P[idx] = self.T_m * ph
+            P[idx] = T_m[:, None] * ph
         return P, J
 
     def _psi_sum(self, D: FloatArray, P: FloatArray) -> float:
@@ -235,7 +247,7 @@ class Allocator:
         r = np.hypot(Y[:, 0], Y[:, 1])
         # array methods and max() instead of np.all(): same comparisons, less dispatch
         return bool((r <= self.tan_a * s + MEMBERSHIP_TOL).all()) and \
-            np.einsum("ij,ij->i", Y, Y).max() <= self.T_m_sq_N2
+            bool((np.einsum("ij,ij->i", Y, Y) <= self.T_m_sq_N2).all())
 
     def _in_Uw(self, u: FloatArray) -> bool:
         return bool(np.allclose(self._project_onto_Uw(u), u, rtol=0.0, atol=1e-12))

@@ -119,10 +119,30 @@ def _thrust_set_support(D: FloatArray, max_thrust_N: float, cos_alpha: float) ->
     return max_thrust_N * norm * np.where(gap < 0.5 * math.pi, np.cos(gap), 0.0)
 
 
-def reachable_support(C: FloatArray, model: SystemModel, airframe: Airframe) -> FloatArray:
-    """h_W(c) for directions C (m, 6): sum over vehicles of h_UT(B_i^T c)."""
+def reachable_support(C: FloatArray, model: SystemModel, airframe: Airframe,
+                      thrust_limits_N: FloatArray | None = None) -> FloatArray:
+    """h_W(c) for directions C (m, 6): sum over vehicles of h_UT(B_i^T c).
+
+    ``thrust_limits_N`` (n,) replaces T_m per vehicle (a failed vehicle: 0, half thrust: T_m/2);
+    None means T_m for all.
+    """
     D = (C @ model.B).reshape(C.shape[0], model.n, 3)
-    return _thrust_set_support(D, airframe.vehicle.max_thrust_N, airframe.joint_cos_min).sum(axis=1)
+    limits = airframe.vehicle.max_thrust_N if thrust_limits_N is None else thrust_limits_N
+    return _thrust_set_support(D, limits, airframe.joint_cos_min).sum(axis=1)
+
+
+def vehicle_thrust_limits(airframe: Airframe, thrust_limits_N: ArrayLike | None) -> FloatArray | None:
+    """Checked (n,) per-vehicle thrust limits in [0, T_m] [N], or None (all T_m)."""
+    if thrust_limits_N is None:
+        return None
+    limits = np.asarray(thrust_limits_N, dtype=float).reshape(-1)
+    T_m = airframe.vehicle.max_thrust_N
+    if limits.shape != (airframe.n,) or not np.all(np.isfinite(limits)) or np.any(limits < 0.0) \
+            or np.any(limits > T_m):
+        raise ValueError(f"thrust_limits_N must be {airframe.n} values in [0, T_m = {T_m:.4g}] N, "
+                         f"got {limits.tolist()}")
+    limits.setflags(write=False)
+    return limits
 
 
 def _force_support(C: FloatArray, F_m_h: float, F_m_z: float, F_z_centre: float) -> FloatArray:
@@ -133,12 +153,14 @@ _TAU_CACHE: dict[tuple, float] = {}
 
 
 def max_torque_radius(
-    model: SystemModel, airframe: Airframe, F_m_h_N: float, F_m_z_N: float, F_z_centre_N: float
+    model: SystemModel, airframe: Airframe, F_m_h_N: float, F_m_z_N: float, F_z_centre_N: float,
+    thrust_limits_N: FloatArray | None = None,
 ) -> float:
     """Cached :func:`_max_torque_radius` (about 1 s per evaluation)."""
-    key = (model.B.tobytes(), airframe.vehicle.max_thrust_N, airframe.joint_cos_min, F_m_h_N, F_m_z_N, F_z_centre_N)
+    key = (model.B.tobytes(), airframe.vehicle.max_thrust_N, airframe.joint_cos_min, F_m_h_N, F_m_z_N, F_z_centre_N,
+           None if thrust_limits_N is None else np.asarray(thrust_limits_N, float).tobytes())
     if key not in _TAU_CACHE:
-        _TAU_CACHE[key] = _max_torque_radius(model, airframe, F_m_h_N, F_m_z_N, F_z_centre_N)
+        _TAU_CACHE[key] = _max_torque_radius(model, airframe, F_m_h_N, F_m_z_N, F_z_centre_N, thrust_limits_N)
     return _TAU_CACHE[key]
 
 
@@ -168,7 +190,8 @@ def _refine_minimum(fn: Callable[[FloatArray], FloatArray], starts: FloatArray, 
 
 
 def _max_torque_radius(
-    model: SystemModel, airframe: Airframe, F_m_h_N: float, F_m_z_N: float, F_z_centre_N: float
+    model: SystemModel, airframe: Airframe, F_m_h_N: float, F_m_z_N: float, F_z_centre_N: float,
+    thrust_limits_N: FloatArray | None = None,
 ) -> float:
     """Supremum of tau_m with S5(F_m_h, F_m_z, centre) x S7(tau_m) ⊆ W [N m]."""
     rng = np.random.default_rng(DIRECTION_SEED)
@@ -181,11 +204,13 @@ def _max_torque_radius(
     def force_margin(D: FloatArray) -> FloatArray:
         D = np.concatenate([D[:, :3], np.zeros((D.shape[0], 3))], axis=1)
         D /= np.linalg.norm(D, axis=1, keepdims=True)
-        return reachable_support(D, model, airframe) - _force_support(D, F_m_h_N, F_m_z_N, F_z_centre_N)
+        return reachable_support(D, model, airframe, thrust_limits_N) - _force_support(D, F_m_h_N, F_m_z_N,
+                                                                                        F_z_centre_N)
 
     def ratio(D: FloatArray) -> FloatArray:
         tn = np.linalg.norm(D[:, 3:], axis=1)
-        m = reachable_support(D, model, airframe) - _force_support(D, F_m_h_N, F_m_z_N, F_z_centre_N)
+        m = reachable_support(D, model, airframe, thrust_limits_N) - _force_support(D, F_m_h_N, F_m_z_N,
+                                                                                     F_z_centre_N)
         return np.where(tn > 1e-9, m / np.maximum(tn, 1e-9), np.inf)
 
     fm = force_margin(C[:n_force])
@@ -200,8 +225,13 @@ def _max_torque_radius(
     return max(0.0, best)
 
 
-def admissible_wrench_set(model: SystemModel, airframe: Airframe) -> WrenchSet:
+def admissible_wrench_set(model: SystemModel, airframe: Airframe,
+                          thrust_limits_N: ArrayLike | None = None) -> WrenchSet:
     """Our member of Lemma 1's family for this airframe (``airframe.wrench_set``).
+
+    ``thrust_limits_N`` (n,) gives each vehicle its own T_m (a failed vehicle 0, half thrust T_m/2):
+    the same force cylinder, and the torque radius the remaining thrust sets can add to it
+    (Lemma 1 for the remaining vehicles; ValueError when the cylinder itself is out of reach).
 
     Notes
     -----
@@ -228,7 +258,7 @@ def admissible_wrench_set(model: SystemModel, airframe: Airframe) -> WrenchSet:
     else:
         centre = mg
         F_m_z = mg * (1.0 - d.hover_tilt_cos_min) + d.force_margin_N
-    tau_sup = max_torque_radius(model, airframe, F_m_h, F_m_z, centre)
+    tau_sup = max_torque_radius(model, airframe, F_m_h, F_m_z, centre, vehicle_thrust_limits(airframe, thrust_limits_N))
     return WrenchSet(F_m_h_N=F_m_h, F_m_z_N=F_m_z, tau_m_Nm=TAU_SAFETY * tau_sup, F_z_centre_N=centre)
 
 

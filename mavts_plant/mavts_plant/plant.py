@@ -161,6 +161,7 @@ class Plant:
         self._act = np.array([self.actuator.a, self.actuator.b_late, self.actuator.b_early])
         self.layout = StateLayout(self.n, self.actuator.history_length)
         self._x = np.zeros(self.layout.size)
+        self._motor = np.ones(ROTORS_PER_VEHICLE * self.n)  # per-rotor speed scale, 1 = healthy
         self.t_s = 0.0
         self.compiled = False
         if config.fc.law == "compiled":
@@ -181,14 +182,18 @@ class Plant:
 
     # ----------------------------------------------------------------- building
     def _plant_substep(self, st: RigidBodySX, omega_r: ca.SX, history: list[ca.SX], u_k: ca.SX,
-                       dist: ca.SX, act: ca.SX) -> tuple[RigidBodySX, ca.SX, list[ca.SX]]:
+                       dist: ca.SX, act: ca.SX, motor: ca.SX) -> tuple[RigidBodySX, ca.SX, list[ca.SX]]:
         """One plant step h: actuator recursion, then RKMK4 of (6), (10), (11) with rotor speeds interpolated.
 
         ``act`` = (a, b_late, b_early) of :func:`mavts_plant.actuator.discretise`: an input of
         the Function, so one compiled library serves every T_a (the delay split d is structural).
+        ``motor`` (4n) scales each rotor's speed command on its way into the motor: 1 for a
+        healthy motor (an exact multiplication, so a healthy run is unchanged to the bit), less
+        for a failed one (:meth:`fail_vehicle_rotors`).
         """
         n, rotor, rb = self.n, self.config.rotor, self.model.rigid_body
         d = self.actuator.delay_steps
+        u_k = u_k * motor
         u_late = u_k if d == 0 else history[d - 1]
         u_early = history[d]
         omega_next = act[0] * omega_r + act[1] * u_late + act[2] * u_early
@@ -236,11 +241,12 @@ class Plant:
         cmd = ca.MX.sym("cmd", COMMAND_SIZE * n)
         dist = ca.MX.sym("dist", disturbance_vector_size(n))
         act = ca.MX.sym("act", 3)
+        motor = ca.MX.sym("motor", ROTORS_PER_VEHICLE * n)
         x_next = x
         for _tick in range(cfg.fc_ticks_per_control):
-            x_next = tick(x_next, cmd, dist, act)
-        return ca.Function("mavts_plant_period", [x, cmd, dist, act], [x_next], ["x", "cmd", "dist", "act"],
-                           ["x_next"])
+            x_next = tick(x_next, cmd, dist, act, motor)
+        return ca.Function("mavts_plant_period", [x, cmd, dist, act, motor], [x_next],
+                           ["x", "cmd", "dist", "act", "motor"], ["x_next"])
 
     def _build_fc_tick_function(self) -> ca.Function:
         """``(x, cmd (16n), dist, act) -> x_next`` over one FC period: FC law, mixer, then the plant steps."""
@@ -249,6 +255,7 @@ class Plant:
         cmd = ca.SX.sym("cmd", COMMAND_SIZE * n)
         dist = ca.SX.sym("dist", disturbance_vector_size(n))
         act = ca.SX.sym("act", 3)
+        motor = ca.SX.sym("motor", ROTORS_PER_VEHICLE * n)
         st, omega_r, hist, b_hat = self._unpack(x)
         dt_fc = cfg.fc_steps * self.h_s
         inertia = self.model.rigid_body.vehicle_inertia_kg_m2
@@ -266,10 +273,10 @@ class Plant:
             b_next.append(b_new)
         u_k = ca.vertcat(*speeds_cmd)
         for _sub in range(cfg.fc_steps):
-            st, omega_r, hist = self._plant_substep(st, omega_r, hist, u_k, dist, act)
+            st, omega_r, hist = self._plant_substep(st, omega_r, hist, u_k, dist, act, motor)
         x_next = self._pack(st, omega_r, hist, ca.vertcat(*b_next))
-        return ca.Function("mavts_plant_fc_tick", [x, cmd, dist, act], [x_next], ["x", "cmd", "dist", "act"],
-                           ["x_next"])
+        return ca.Function("mavts_plant_fc_tick", [x, cmd, dist, act, motor], [x_next],
+                           ["x", "cmd", "dist", "act", "motor"], ["x_next"])
 
     def _build_fc_period_function(self) -> ca.Function:
         """``(x, rotor_speed_cmd (4n), dist) -> x_next`` over one FC period (``"core"`` FC law)."""
@@ -278,11 +285,12 @@ class Plant:
         u = ca.SX.sym("u", ROTORS_PER_VEHICLE * n)
         dist = ca.SX.sym("dist", disturbance_vector_size(n))
         act = ca.SX.sym("act", 3)
+        motor = ca.SX.sym("motor", ROTORS_PER_VEHICLE * n)
         st, omega_r, hist, b_hat = self._unpack(x)
         for _sub in range(self.config.fc_steps):
-            st, omega_r, hist = self._plant_substep(st, omega_r, hist, u, dist, act)
-        return ca.Function("mavts_plant_fc_period", [x, u, dist, act], [self._pack(st, omega_r, hist, b_hat)],
-                           ["x", "u", "dist", "act"], ["x_next"])
+            st, omega_r, hist = self._plant_substep(st, omega_r, hist, u, dist, act, motor)
+        return ca.Function("mavts_plant_fc_period", [x, u, dist, act, motor],
+                           [self._pack(st, omega_r, hist, b_hat)], ["x", "u", "dist", "act", "motor"], ["x_next"])
 
     # ----------------------------------------------------------------- running
     def set_actuator(self, params: ActuatorParams) -> None:
@@ -294,6 +302,26 @@ class Plant:
         self.actuator = disc
         self._act = np.array([disc.a, disc.b_late, disc.b_early])
         self.config = PlantConfig(**{**self.config.__dict__, "actuator": params})
+
+    def fail_vehicle_rotors(self, vehicle: int, thrust_fraction: float) -> None:
+        """Rotor failure of one vehicle from now on (the world's interface, like PX4 SITL's ``failure motor``).
+
+        ``thrust_fraction`` 0 stops its four motors (thrust decays to zero with the actuator
+        lag), 0.5 leaves it half its thrust at any command (each rotor speed scaled by
+        sqrt(0.5), so its torque authority halves too), 1 heals it. Nothing is told to the
+        controller: it sees the vehicle only through its telemetry.
+        """
+        if not (isinstance(vehicle, (int, np.integer)) and 0 <= vehicle < self.n):
+            raise ValueError(f"vehicle = {vehicle!r} must be an index in [0, {self.n})")
+        if not (np.isfinite(thrust_fraction) and 0.0 <= thrust_fraction <= 1.0):
+            raise ValueError(f"thrust_fraction = {thrust_fraction} must be in [0, 1]")
+        start = ROTORS_PER_VEHICLE * int(vehicle)
+        self._motor[start:start + ROTORS_PER_VEHICLE] = np.sqrt(float(thrust_fraction))
+
+    @property
+    def rotor_output_scales(self) -> np.ndarray:
+        """(n, 4) speed scale of every motor (1 = healthy; see :meth:`fail_vehicle_rotors`)."""
+        return self._motor.reshape(self.n, ROTORS_PER_VEHICLE).copy()
 
     def reset(self, position_m, rotation, velocity_m_s, angular_velocity_rad_s,
               vehicle_rotations: list[np.ndarray], vehicle_thrusts_N: np.ndarray,
@@ -324,7 +352,7 @@ class Plant:
         """Advance one control period with commands held; see :func:`commands_to_vector`."""
         dist = disturbance.as_vector()
         if self.config.fc.law == "compiled":
-            self._x = self._call(self._x, commands_vector, dist, self._act)
+            self._x = self._call(self._x, commands_vector, dist, self._act, self._motor)
         else:
             self._advance_core(commands_vector, dist)
         self.t_s += self.config.control_period_s
@@ -346,7 +374,7 @@ class Plant:
                     self._core_fcs[i].b_a_hat = min(self._core_fcs[i].b_a_hat, self.config.fc.b_hat_max_rad_s2)
                 speeds.append(mix_to_rotor_speed(cmds[i].thrust_N, torque, self.config.rotor))
             u = np.concatenate(speeds)
-            self._x = self._call(self._x, u, dist, self._act)
+            self._x = self._call(self._x, u, dist, self._act, self._motor)
 
     # ----------------------------------------------------------------- reading
     @property

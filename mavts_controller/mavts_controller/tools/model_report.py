@@ -164,13 +164,20 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="mavts model", description=__doc__.splitlines()[0])
     parser.add_argument("--config", required=True, help="airframe name (paper_6quad, prototype_3quad) or YAML path")
     parser.add_argument("--json", metavar="FILE", help="also write the numbers as JSON")
+    parser.add_argument("--failed-vehicle", metavar="K", help="also the sets left when vehicle K (or 'all') fails")
     args = parser.parse_args(argv)
     try:
         rep = build_report(args.config)
+        if args.failed_vehicle is not None:
+            from mavts_controller.tools import vehicle_loss_report
+            rep["vehicle_loss"] = vehicle_loss_report.build(args.config, args.failed_vehicle)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     print_report(rep)
+    if "vehicle_loss" in rep:
+        print("\nsets left after a vehicle failure (vehicle_loss_report):\n"
+              + vehicle_loss_report.markdown(rep["vehicle_loss"]), end="")
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(_finite(rep), fh, indent=2, allow_nan=False)

@@ -226,6 +226,23 @@ def start_disturbances(scenario: Scenario, n: int, seed: int) -> DisturbanceGene
     return DisturbanceGenerator(scenario.disturbance, n, int(sequence.generate_state(1)[0]))
 
 
+def start_at_first_command(plant: Plant, controller: Any, realised: RealisedScenario, reference: Any,
+                           max_thrust_N: float) -> None:
+    """Decision D7: the vehicles start where the controller wants them at t = 0.
+
+    As if it had been flying them, so a run does not begin with an inner-loop transient that
+    depends on conventions (e.g. the yaw of (46)) rather than on the controller. A controller
+    that refuses the start is left to fail in the first tick of the run's loop.
+    """
+    try:
+        first = controller.step(plant.load_state(), plant.vehicle_states(), reference, 0.0)
+    except (ValueError, FloatingPointError, np.linalg.LinAlgError):
+        return
+    thrusts = np.clip([c.thrust_N for c in first.commands], 0.0, max_thrust_N)
+    plant.reset(realised.initial_position_m, realised.initial_rotation, np.zeros(3), np.zeros(3),
+                [np.asarray(c.rotation_cmd) for c in first.commands], thrusts)
+
+
 def simulate(airframe: Any, scenario: Scenario, settings: SimulationSettings, controller: Any | None = None,
              progress: Callable[[float, float], None] | None = None,
              plant_cache: dict | None = None) -> SimulationResult:
@@ -244,21 +261,10 @@ def simulate(airframe: Any, scenario: Scenario, settings: SimulationSettings, co
     from mavts_controller.state import LoadReference
 
     n = model.n
-    R0 = realised.initial_rotation
     reset_at_start(plant, realised)
     reference = LoadReference(position_m=realised.goal_position_m, rotation=realised.goal_rotation, mode="flight")
     if settings.start_at_first_command:
-        # Decision D7: the vehicles start where the controller wants them at t = 0 (as if it
-        # had been flying them), so a run does not begin with an inner-loop transient that
-        # depends on conventions (e.g. the yaw of (46)) rather than on the controller.
-        try:
-            first = controller.step(plant.load_state(), plant.vehicle_states(), reference, 0.0)
-        except (ValueError, FloatingPointError, np.linalg.LinAlgError):
-            first = None  # reported by the first tick of the loop below
-        if first is not None:
-            thrusts = np.clip([c.thrust_N for c in first.commands], 0.0, float(airframe.vehicle.max_thrust_N))
-            plant.reset(realised.initial_position_m, R0, np.zeros(3), np.zeros(3),
-                        [np.asarray(c.rotation_cmd) for c in first.commands], thrusts)
+        start_at_first_command(plant, controller, realised, reference, float(airframe.vehicle.max_thrust_N))
     disturbance = start_disturbances(scenario, n, settings.seed)
 
     n_ticks = int(round(scenario.duration_s / settings.control_period_s))
