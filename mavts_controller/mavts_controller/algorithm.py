@@ -154,7 +154,8 @@ class TubeMpcController:
         self.loss_configurations = loss_configurations(self.model, self.airframe, self.weights,
                                                        self.constraints.obstacles, self.wrench_set, fractions)
         if settings is None:
-            settings = HealthSettings(time_constant_s=self.airframe.vehicle.actuator_time_constant_s)
+            settings = HealthSettings(time_constant_s=self.airframe.vehicle.actuator_time_constant_s,
+                                      max_thrust_N=self.airframe.vehicle.max_thrust_N)
         self.health = VehicleHealthMonitor(self.model.n, settings)
         return time.perf_counter() - start
 
@@ -162,10 +163,15 @@ class TubeMpcController:
         """Health check of one tick; on a confirmed failure, switch sets and allocation (no rebuild)."""
         assert self.health is not None
         last = self._last_commands
-        commanded = None if last is None else [c.thrust_N for c in last[1]]
-        for failure in self.health.update(t_s, [v.thrust_N for v in vehicle_states], commanded):
-            case = select(self.loss_configurations, failure.vehicle, failure.capacity) \
-                if self.vehicle_fault is None else None  # the cases cover one failed vehicle
+        commanded = error = None
+        if last is not None:
+            commanded = [c.thrust_N for c in last[1]]
+            # angle between each vehicle's reported and commanded thrust axis R_i e3
+            cos = [float(v.rotation[:, 2] @ c.rotation_cmd[:, 2]) for v, c in zip(vehicle_states, last[1])]
+            error = np.arccos(np.clip(cos, -1.0, 1.0))
+        for failure in self.health.update(t_s, [v.thrust_N for v in vehicle_states], commanded, error):
+            case = None if self.vehicle_fault is not None else \
+                select(self.loss_configurations, failure.vehicle, failure.capacity)  # the cases cover one vehicle
             if case is None:
                 self.unhandled_failures.append(failure)
                 continue
@@ -175,7 +181,6 @@ class TubeMpcController:
             self.constraints = constraints
             self.wrench_set, self.tube, self.tightened = case.wrench_set, case.tube, case.tightened
             self.allocator = case.allocator
-            self.health.expect(failure.vehicle, case.thrust_fraction if case.thrust_fraction > 0.0 else None)
             self.vehicle_fault = VehicleFault(vehicle=failure.vehicle, detected_t_s=failure.t_s,
                                               capacity=failure.capacity, thrust_fraction=case.thrust_fraction,
                                               switch_s=time.perf_counter() - start)

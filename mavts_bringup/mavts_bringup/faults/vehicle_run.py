@@ -77,6 +77,10 @@ class VehicleRun:
     allocation_infeasible_ticks: int = 0
     outside_tube_ticks: int = 0
     ticks_after_fault: int = 0
+    max_healthy_shortfall: float = -math.inf
+    other_failures: list = field(default_factory=list)  # (vehicle, t_s) confirmed besides the injected one
+    solver_built_once: bool = False  # the NMPC's solver object and its build time unchanged over the run
+    min_joint_margin: float = math.inf
     margins: dict[str, float] = field(default_factory=dict)
 
     def to_json(self) -> dict:
@@ -94,6 +98,7 @@ def run_failed_vehicle(vehicle: int, thrust_fraction: float, seed: int, out_dir:
     controller = build_controller("tube_mpc", airframe, realised)
     run = VehicleRun(vehicle=vehicle, thrust_fraction=thrust_fraction, seed=seed)
     run.prepare_s = controller.prepare_vehicle_loss()
+    backend, built_s = controller.mpc.backend, controller.mpc.build_seconds
     lim = controller.airframe.limits
     band = (controller.constraints.tilt_cos_min, controller.constraints.tilt_cos_max)
     logic = DecisionLogic(
@@ -127,8 +132,14 @@ def run_failed_vehicle(vehicle: int, thrust_fraction: float, seed: int, out_dir:
             run.failure = f"controller failed at t = {t:.2f} s: {exc}"
             break
         d = out.diagnostics
+        healthy = np.arange(plant.n) != vehicle
+        run.max_healthy_shortfall = max(run.max_healthy_shortfall,
+                                        float(controller.health.shortfall_fraction[healthy].max()))
         if math.isfinite(run.injected_t_s):
             _account(run, d, out)
+            # joint cones (14) of the vehicles still carrying: e3' R0' R_i e3 >= L_c
+            cone = np.einsum("j,ijk,k->i", state.rotation[:, 2], plant.vehicle_rotations(), [0.0, 0.0, 1.0])
+            run.min_joint_margin = min(run.min_joint_margin, float((cone[healthy] - airframe.joint_cos_min).min()))
         if d.failed_vehicle >= 0 and not math.isfinite(run.detected_t_s):
             fault = controller.vehicle_fault
             run.detected_t_s, run.detected_vehicle = d.failure_detected_t_s, d.failed_vehicle
@@ -156,9 +167,12 @@ def run_failed_vehicle(vehicle: int, thrust_fraction: float, seed: int, out_dir:
             break
         plant.advance(commands_to_vector(out.commands), disturbance.at(t))
     run.end_t_s = t
+    run.other_failures = [(f.vehicle, f.t_s) for f in controller.health.failures if f.vehicle != vehicle]
+    run.solver_built_once = controller.mpc.backend is backend and controller.mpc.build_seconds == built_s
     run.margins = {"tilt_band": min(run.tilt_cos_range[0] - lim.tilt_cos_min, lim.tilt_cos_max - run.tilt_cos_range[1]),
                    "angular_rate_rad_s": lim.omega_max_rad_s - run.max_rate_rad_s,
                    "thrust_N": float(airframe.vehicle.max_thrust_N) - run.max_thrust_cmd_N,
+                   "joint_range": run.min_joint_margin,
                    "obstacle_m": run.min_clearance_m}
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
