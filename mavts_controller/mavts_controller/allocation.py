@@ -99,7 +99,9 @@ class Allocator:
             self.T_m = np.full(self.n, airframe.vehicle.max_thrust_N)
             B_active = self.B
         else:
-            self.T_m = np.array(thrust_limits_N, dtype=float).reshape(self.n)
+            from mavts_controller.wrench_set import vehicle_thrust_limits  # the one check of the limits
+
+            self.T_m = np.array(vehicle_thrust_limits(airframe, thrust_limits_N))
             # the minimum-norm solution and the dual's start use only vehicles that can thrust
             B_active = self.B * np.repeat(self.T_m > 0.0, 3)[None, :]
         self.thrust_limits_N = self.T_m.copy()

@@ -31,9 +31,9 @@ cover one failed vehicle, and with one down the others fly at very unequal thrus
 Why these numbers (``HealthSettings`` defaults, ``paper_6quad``, T_a = 41 ms, 10 ms ticks):
 lost rotors lose thrust as ``exp(-2t/T_a)``, 39 % after one tick; half thrust loses 12 %
 after one tick, 21 % after two and 29 % after three. On the fault-free paper run (seeds 0-2,
-40 s each) the shortfall against the common ratio stays below 9.3 % and is above 8 % for at
-most three ticks in a row, so a threshold of 20 % held for three ticks has twice that as
-margin. Detection is then due 30 ms (lost rotors) and 40 ms (half thrust) after the fault:
+40 s each, ``test_faults_vehicle``) the shortfall of the judged vehicles against the common
+ratio stays below 9.4 %, so a threshold of 20 % held for three ticks has twice that as
+margin. Detection is then due 30 ms (lost rotors) and 40-50 ms (half thrust) after the fault:
 about one T_a, well inside one MPC sample (0.1 s).
 """
 from __future__ import annotations
