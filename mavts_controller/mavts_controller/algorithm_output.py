@@ -108,7 +108,7 @@ class ControlDiagnostics:
     force_N, torque_Nm : commanded wrench u_0,d [N, N·m; {F_c}].
     wrench_margin_h_N, wrench_margin_z_N, wrench_margin_tau_Nm : margins of u_0,d in U_w.
     nominal_margin_h_N, nominal_margin_z_N, nominal_margin_tau_Nm : margins of ū in Ū.
-    allocation_feasible : ``allocation.allocate`` reproduced u_0,d exactly.
+    allocation_feasible : the controller's ``Allocator`` reproduced u_0,d exactly.
     allocation_residual : ‖BΥ − u_0,d‖ [N, N·m mixed norm].
     attitude_error, position_error_m, velocity_error_m_s, rate_error_rad_s :
         tracking errors ‖e‖ = sin θ̃, ‖p̃‖, ‖ṽ‖, ‖ω0 − R0ᵀR̄0ω̄0‖.

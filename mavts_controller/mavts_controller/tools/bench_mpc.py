@@ -11,7 +11,7 @@ feedback at 100 Hz) for ``--steps`` MPC samples and reports:
 * ``feedback_allocation_median_ms``: per feedback call for six vehicles, the
   ancillary law (32)-(34) (with the nominal point, one compiled call:
   ``algorithm.nominal_feedback_function``) + the allocation
-  (``allocation.allocate``) + the commands (45)-(46)
+  (the controller's ``Allocator``) + the commands (45)-(46)
   (``allocation.vehicle_commands``), timed inside the closed loop;
   ``controller_feedback_call_median_ms`` (extra) is the whole
   ``TubeMpcController.feedback()`` call, which adds the nominal point
@@ -81,10 +81,10 @@ def _timed_run(ctrl: TubeMpcController, scenario: object, duration: float,
                settings: NominalSimSettings) -> tuple[object, np.ndarray]:
     """Closed-loop run with the feedback-law + allocation time recorded per call."""
     counter: list[float] = [0.0]
-    originals = (algorithm_output.allocate, algorithm_output.vehicle_commands)
+    originals = (ctrl.allocator.allocate, algorithm_output.vehicle_commands)
     law = ctrl._feedback_law  # the nominal point and the ancillary law, one call
     ctrl._feedback_law = _Timed(law, counter)  # type: ignore[assignment]
-    algorithm_output.allocate = _Timed(originals[0], counter)  # type: ignore[assignment]
+    ctrl.allocator.allocate = _Timed(originals[0], counter)  # type: ignore[method-assign]
     algorithm_output.vehicle_commands = _Timed(originals[1], counter)  # type: ignore[assignment]
     feedback = ctrl.feedback
 
@@ -97,7 +97,8 @@ def _timed_run(ctrl: TubeMpcController, scenario: object, duration: float,
     try:
         log = run_closed_loop(ctrl, scenario, duration, settings)  # type: ignore[arg-type]
     finally:
-        algorithm_output.allocate, algorithm_output.vehicle_commands = originals
+        del ctrl.allocator.allocate
+        algorithm_output.vehicle_commands = originals[1]
         ctrl._feedback_law = law  # type: ignore[assignment]
         del ctrl.feedback
     return log, np.array(counter[:-1])
