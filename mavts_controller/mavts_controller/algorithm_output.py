@@ -45,7 +45,7 @@ class ControllerSets(Protocol):
     tightened: TightenedNumbers
     constraints: MpcConstraints
     allocator: Allocator
-    vehicle_fault: "VehicleFault | None"
+    vehicle_fault: VehicleFault | None
 
 
 @dataclass(frozen=True)

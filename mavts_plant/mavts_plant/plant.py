@@ -228,7 +228,7 @@ class Plant:
         return ca.vertcat(pack_rigid_body(st), omega_r, *hist, b_hat)
 
     def _build_control_period_function(self) -> ca.Function:
-        """``(x, cmd (16n), dist, act) -> x_next`` over one control period with the compiled FC law.
+        """``(x, cmd (16n), dist, act, motor (4n)) -> x_next`` over one control period with the compiled FC law.
 
         The period calls one FC-tick Function ``fc_ticks_per_control`` times instead of
         unrolling the ticks: the same operations in the same order (so the same numbers),
@@ -249,7 +249,7 @@ class Plant:
                            ["x", "cmd", "dist", "act", "motor"], ["x_next"])
 
     def _build_fc_tick_function(self) -> ca.Function:
-        """``(x, cmd (16n), dist, act) -> x_next`` over one FC period: FC law, mixer, then the plant steps."""
+        """``(x, cmd (16n), dist, act, motor (4n)) -> x_next`` over one FC period: FC law, mixer, plant steps."""
         n, cfg = self.n, self.config
         x = ca.SX.sym("x", self.layout.size)
         cmd = ca.SX.sym("cmd", COMMAND_SIZE * n)
@@ -279,7 +279,7 @@ class Plant:
                            ["x", "cmd", "dist", "act", "motor"], ["x_next"])
 
     def _build_fc_period_function(self) -> ca.Function:
-        """``(x, rotor_speed_cmd (4n), dist) -> x_next`` over one FC period (``"core"`` FC law)."""
+        """``(x, rotor_speed_cmd (4n), dist, act, motor (4n)) -> x_next`` over one FC period (``"core"`` FC law)."""
         n = self.n
         x = ca.SX.sym("x", self.layout.size)
         u = ca.SX.sym("u", ROTORS_PER_VEHICLE * n)

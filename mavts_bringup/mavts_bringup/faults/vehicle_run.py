@@ -21,9 +21,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from mavts_controller.airframe import load_airframe
 from mavts_controller.decision import DecisionLimits, DecisionLogic, FlightMode
 from mavts_controller.decision import Obstacle as GoalObstacle
-from mavts_controller.airframe import load_airframe
+from mavts_plant.plant import commands_to_vector
 from mavts_plant.scenario import load_scenario
 from mavts_plant.study.controllers import build_controller
 from mavts_plant.study.simulator import (
@@ -33,7 +34,6 @@ from mavts_plant.study.simulator import (
     start_at_first_command,
     start_disturbances,
 )
-from mavts_plant.plant import commands_to_vector
 
 AIRFRAME = "paper_6quad"
 SCENARIO = "paper"
@@ -115,7 +115,7 @@ def run_failed_vehicle(vehicle: int, thrust_fraction: float, seed: int, out_dir:
     disturbance = start_disturbances(scenario, plant.n, seed)
     dt = settings.control_period_s
     rest_since = math.nan
-    for k in range(int(round(TIMEOUT_S / dt)) + 1):
+    for k in range(round(TIMEOUT_S / dt) + 1):
         t = k * dt
         if k > 0 and abs(t - fail_at_s) < 0.5 * dt:
             plant.fail_vehicle_rotors(vehicle, thrust_fraction)
@@ -169,7 +169,8 @@ def run_failed_vehicle(vehicle: int, thrust_fraction: float, seed: int, out_dir:
     run.end_t_s = t
     run.other_failures = [(f.vehicle, f.t_s) for f in controller.health.failures if f.vehicle != vehicle]
     run.solver_built_once = controller.mpc.backend is backend and controller.mpc.build_seconds == built_s
-    run.margins = {"tilt_band": min(run.tilt_cos_range[0] - lim.tilt_cos_min, lim.tilt_cos_max - run.tilt_cos_range[1]),
+    lo, hi = run.tilt_cos_range
+    run.margins = {"tilt_band": min(lo - lim.tilt_cos_min, lim.tilt_cos_max - hi),
                    "angular_rate_rad_s": lim.omega_max_rad_s - run.max_rate_rad_s,
                    "thrust_N": float(airframe.vehicle.max_thrust_N) - run.max_thrust_cmd_N,
                    "joint_range": run.min_joint_margin,
