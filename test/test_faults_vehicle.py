@@ -53,5 +53,30 @@ def test_without_a_failure_nothing_is_reported(tmp_path: Path) -> None:
 
 
 def test_the_docs_guarantee_table_is_the_model_reports() -> None:
-    table = vehicle_loss_report.markdown(vehicle_loss_report.build("paper_6quad", "all"))
-    assert table in DOC.read_text(), "regenerate: scripts/mavts model --config paper_6quad --failed-vehicle all"
+    rows = vehicle_loss_report.build("paper_6quad", "all")
+    assert vehicle_loss_report.markdown(rows) in DOC.read_text(), \
+        "regenerate: scripts/mavts model --config paper_6quad --failed-vehicle all"
+    doc = " ".join(DOC.read_text().split())
+    by = {r["case"]: r for r in rows}
+    healthy, corner, middle = by["healthy"], by["vehicle 1 lost"], by["vehicle 0 lost"]
+    # the figures the guarantees cite in words
+    assert all(r["hover_in_U_w"] and not r["torque_tube_fits"] for r in rows)
+    assert f"S7 shrinks from {healthy['tau_m_Nm']:.2f} to {corner['tau_m_Nm']:.2f} N m" in doc
+    assert f"middle one (0, 3) to {middle['tau_m_Nm']:.2f} N m" in doc
+    assert (f"from {healthy['tau_bar_m_Nm']:.2f} to {corner['tau_bar_m_Nm']:.2f} or "
+            f"{middle['tau_bar_m_Nm']:.2f} N m") in doc
+    assert (f"from {healthy['eps_r']:.3f} to {corner['eps_r']:.4f} or {middle['eps_r']:.4f}") in doc
+    assert f"({healthy['delta_tau_Nm']:.2f} > {healthy['tau_m_Nm']:.2f} N m)" in doc
+    assert f"τ_m {by['vehicle 1 at 0.5 T_m']['tau_m_Nm']:.2f} N m at a corner" in doc
+
+
+def test_the_docs_seed_0_results_are_the_rows(rows: dict[str, dict]) -> None:
+    doc = " ".join(DOC.read_text().split())
+    lost, half = (json.loads((Path(rows["_out"]["dir"]) / name / "run.json").read_text())
+                  for name in ("vehicle_rotors_lost", "vehicle_half_thrust"))
+    assert f"the tilt reached {lost['tilt_cos_range'][1]:.4f}, {-lost['margins']['tilt_band']:.4f} outside" in doc
+    assert f"left its joint cone by {-lost['margins']['joint_range']:.3f}" in doc
+    assert f"never below {min(lost['min_clearance_m'], half['min_clearance_m']):.2f} m" in doc
+    assert f"|ω0| ≤ {max(lost['max_rate_rad_s'], half['max_rate_rad_s']):.2f} rad/s" in doc
+    assert (f"(band margin {half['margins']['tilt_band']:+.3f}, cones {half['margins']['joint_range']:+.3f})"
+            in doc)

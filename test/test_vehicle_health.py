@@ -133,3 +133,38 @@ def test_bad_thrust_limits_are_refused(paper) -> None:
         thrust_limits(airframe, 1, 1.0)
     with pytest.raises(ValueError, match=r"thrust_limits_N must be 6 values"):
         Allocator(model, airframe, None, [1.0, 2.0])
+
+
+def test_the_loss_report_refuses_an_unknown_vehicle() -> None:
+    from mavts_controller.tools import vehicle_loss_report
+
+    with pytest.raises(ValueError, match=r"--failed-vehicle 7: an index in \[0, 6\) or 'all'"):
+        vehicle_loss_report.build("paper_6quad", "7")
+
+
+def test_the_plants_motor_failure_takes_the_thrust_and_nothing_else() -> None:
+    from mavts_controller.state import VehicleCommand
+    from mavts_plant.disturbance import DisturbanceSample, disturbance_vector_size
+    from mavts_plant.plant import commands_to_vector
+    from mavts_plant.scenario import load_scenario
+    from mavts_plant.study.simulator import SimulationSettings, build_plant, reset_at_start
+
+    airframe = load_airframe("paper_6quad")
+    scenario = load_scenario("paper")
+    plant = build_plant(airframe, scenario, SimulationSettings())
+    reset_at_start(plant, scenario.realise(0))
+    hover = plant.vehicle_thrusts_N()
+    R = plant.vehicle_rotations()
+    commands = commands_to_vector([VehicleCommand(R[i], np.zeros(3), float(hover[i])) for i in range(6)])
+    calm = DisturbanceSample.from_vector(np.zeros(disturbance_vector_size(6)), 6)
+    with pytest.raises(ValueError, match=r"vehicle = 6 must be an index in \[0, 6\)"):
+        plant.fail_vehicle_rotors(6, 0.0)
+    with pytest.raises(ValueError, match=r"thrust_fraction = 1.5 must be in \[0, 1\]"):
+        plant.fail_vehicle_rotors(0, 1.5)
+    plant.fail_vehicle_rotors(2, 0.0)
+    assert plant.rotor_output_scales[2].tolist() == [0.0] * 4
+    for _ in range(5):  # 50 ms = 1.2 T_a
+        plant.advance(commands, calm)
+    thrust = plant.vehicle_thrusts_N()
+    assert thrust[2] < 0.15 * hover[2]  # exp(-2 t / T_a) = 0.09 plus the delay
+    assert np.allclose(np.delete(thrust, 2), np.delete(hover, 2), rtol=0.02)
