@@ -101,20 +101,20 @@ def run_failed_vehicle(vehicle: int, thrust_fraction: float, seed: int, out_dir:
     backend, built_s = controller.mpc.backend, controller.mpc.build_seconds
     lim = controller.airframe.limits
     band = (controller.constraints.tilt_cos_min, controller.constraints.tilt_cos_max)
-    logic = DecisionLogic(
-        DecisionLimits(tilt_cos_band=band, obstacles=tuple(
-            GoalObstacle(tuple(float(v) for v in c), float(r)) for c, r in zip(realised.obstacle_centres_m, realised.obstacle_radii_m))),
-        mode=FlightMode.FLIGHT, ground_position_m=np.array(realised.initial_position_m),
-        ground_rotation=np.array(realised.goal_rotation))
+    obstacles = tuple(GoalObstacle(tuple(float(v) for v in c), float(r))
+                      for c, r in zip(realised.obstacle_centres_m, realised.obstacle_radii_m))
+    logic = DecisionLogic(DecisionLimits(tilt_cos_band=band, obstacles=obstacles), mode=FlightMode.FLIGHT,
+                          ground_position_m=np.array(realised.initial_position_m),
+                          ground_rotation=np.array(realised.goal_rotation))
     outcome = logic.set_goal(realised.goal_position_m, realised.goal_rotation)
     if not outcome.accepted:
         raise ValueError(f"the scenario's goal is refused: {outcome.reason}")
+    operator = _Operator(logic, np.array(realised.goal_rotation))
     reset_at_start(plant, realised)
     logic.update_state(plant.load_state())
     start_at_first_command(plant, controller, realised, logic.reference(), float(airframe.vehicle.max_thrust_N))
     disturbance = start_disturbances(scenario, plant.n, seed)
     dt = settings.control_period_s
-    rest_since = math.nan
     for k in range(round(TIMEOUT_S / dt) + 1):
         t = k * dt
         if k > 0 and abs(t - fail_at_s) < 0.5 * dt:
@@ -145,23 +145,9 @@ def run_failed_vehicle(vehicle: int, thrust_fraction: float, seed: int, out_dir:
             run.detected_t_s, run.detected_vehicle = d.failure_detected_t_s, d.failed_vehicle
             run.switched_fraction, run.switch_s, run.capacity = \
                 d.failed_thrust_fraction, fault.switch_s, fault.capacity
-            # the operator: hold here (the flight attitude; the measured one may lie outside the band)
-            held = logic.set_goal(state.position_m, realised.goal_rotation)
-            if not held.accepted:
-                run.failure = f"hold refused at t = {t:.2f} s: {held.reason}"
-                break
-            run.hold_requested_t_s = t
-        if math.isfinite(run.hold_requested_t_s) and not math.isfinite(run.landing_requested_t_s):
-            at_rest = (float(np.linalg.norm(state.velocity_m_s)) <= HOLD_SPEED_M_S
-                       and float(np.linalg.norm(state.position_m - logic.goal_position_m)) <= 0.15)
-            rest_since = (rest_since if math.isfinite(rest_since) else t) if at_rest else math.nan
-            if at_rest and t - rest_since >= HOLD_SETTLE_S:
-                run.hold_reached_t_s = rest_since
-                landing = logic.request_mode(FlightMode.LANDING)
-                if not landing.accepted:
-                    run.failure = f"landing refused at t = {t:.2f} s: {landing.reason}"
-                    break
-                run.landing_requested_t_s = t
+        run.failure = operator.tick(run, state, t)
+        if run.failure:
+            break
         if not plant.state_is_finite() or plant.rotation()[2, 2] < 0.5:
             run.failure = f"load lost at t = {t:.2f} s"
             break
@@ -179,6 +165,44 @@ def run_failed_vehicle(vehicle: int, thrust_fraction: float, seed: int, out_dir:
         out_dir.mkdir(parents=True, exist_ok=True)
         (out_dir / "run.json").write_text(json.dumps(run.to_json(), indent=2) + "\n")
     return run
+
+
+@dataclass
+class _Operator:
+    """The operator's part: hold where the load is when the controller reports a failure, then land.
+
+    The hold keeps the flight attitude: the measured one may lie outside the nominal band after
+    the failure's jolt, and the NMPC refuses such a reference (DecisionLogic's HOLD keeps it).
+    """
+
+    logic: DecisionLogic
+    flight_rotation: np.ndarray
+    rest_since_s: float = math.nan
+
+    def tick(self, run: VehicleRun, state, t: float) -> str:
+        """Act on this tick's state; returns why the run must stop ("" to go on)."""
+        if math.isfinite(run.detected_t_s) and not math.isfinite(run.hold_requested_t_s):
+            held = self.logic.set_goal(state.position_m, self.flight_rotation)
+            if not held.accepted:
+                return f"hold refused at t = {t:.2f} s: {held.reason}"
+            run.hold_requested_t_s = t
+        if not math.isfinite(run.hold_requested_t_s) or math.isfinite(run.landing_requested_t_s):
+            return ""
+        at_rest = (float(np.linalg.norm(state.velocity_m_s)) <= HOLD_SPEED_M_S
+                   and float(np.linalg.norm(state.position_m - self.logic.goal_position_m))
+                   <= self.logic.limits.position_tolerance_m)
+        if not at_rest:
+            self.rest_since_s = math.nan
+            return ""
+        if not math.isfinite(self.rest_since_s):
+            self.rest_since_s = t
+        if t - self.rest_since_s >= HOLD_SETTLE_S:
+            run.hold_reached_t_s = self.rest_since_s
+            landing = self.logic.request_mode(FlightMode.LANDING)
+            if not landing.accepted:
+                return f"landing refused at t = {t:.2f} s: {landing.reason}"
+            run.landing_requested_t_s = t
+        return ""
 
 
 def _account(run: VehicleRun, d, out) -> None:
