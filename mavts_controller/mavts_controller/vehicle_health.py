@@ -9,12 +9,12 @@ compares it with the report. Per tick and vehicle, with ``ratio = reported / exp
 
 * the *common* ratio is the median over the judged vehicles: while the vehicles' attitude
   loops work hard, their rotor speeds swing, and the lagged speeds squared add up to less
-  thrust than the command on every vehicle alike (up to 13 % on the fault-free paper run);
+  thrust than the command on every vehicle alike;
   a failure is one vehicle falling short of the others;
 * a vehicle is judged when its expected thrust is at least ``min_expected_thrust_N`` (a
   vehicle asked for nearly nothing says nothing) and its command is below
   ``saturation_fraction`` of T_m (at the top the mixer gives up thrust for roll and pitch
-  torque: after a failure the others are driven there, up to 32 % short) and its thrust axis
+  torque: after a failure the others are driven there) and its thrust axis
   is within ``max_attitude_error_rad`` of the commanded one (a vehicle being turned hard may
   clip its rotors at the bottom and lose thrust for the torque, also by design);
 * it is **suspect** when its shortfall against the common ratio,
@@ -24,15 +24,15 @@ compares it with the report. Per tick and vehicle, with ``ratio = reported / exp
   decaying, about 0.65 for a vehicle left with half its thrust, still settling).
 
 The monitor reports the first failure and then stops: the controller's precomputed cases
-cover one failed vehicle, and with one down the others fly at very unequal thrusts (6 to
-33 N on ``paper_6quad``), where thrust lag and mixer clipping make a healthy vehicle fall
-20 % short for a few ticks (seen in the fault runs): a second failure is not detected.
+cover one failed vehicle, and with one down the others fly at very unequal thrusts, where
+thrust lag and mixer clipping make a healthy vehicle fall 20 % short for a few ticks (seen in
+the fault runs): a second failure is not detected.
 
 Why these numbers (``HealthSettings`` defaults, ``paper_6quad``, T_a = 41 ms, 10 ms ticks):
 lost rotors lose thrust as ``exp(-2t/T_a)``, 39 % after one tick; half thrust loses 12 %
-after one tick, 21 % after two and 29 % after three. On the fault-free paper run (seeds 0-2,
-40 s each, ``test_faults_vehicle``) the shortfall of the judged vehicles against the common
-ratio stays below 9.4 %, so a threshold of 20 % held for three ticks has twice that as
+after one tick, 21 % after two and 29 % after three. On the fault-free paper run (seed 0,
+40 s, checked by ``test_faults_vehicle``) the shortfall of the judged vehicles against the
+common ratio stays below 10 %, so a threshold of 20 % held for three ticks has twice that as
 margin. Detection is then due 30 ms (lost rotors) and 40-50 ms (half thrust) after the fault:
 about one T_a, well inside one MPC sample (0.1 s).
 """
