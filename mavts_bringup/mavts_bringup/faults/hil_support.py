@@ -1,0 +1,120 @@
+"""What the node, link and operator rows share: a private ROS domain, node processes, a client node.
+
+The rows inject from outside the code under test: signals to process groups, restarts of an executable,
+an rclpy publisher of their own. This module gives them the pieces: the environment of a child process
+(loopback-only DDS, the row's ROS_DOMAIN_ID), an installed executable started in its own process group with
+its log in the row's directory, and an in-process client node on its own rclpy Context.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Callable, Iterator
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+DOMAIN_ID_SPAN = 100
+STOP_TIMEOUT_S = 10.0
+
+
+def domain_id() -> int:
+    """The caller's ROS_DOMAIN_ID when set (a test's private one), else one spread by pid in [1, 100]."""
+    value = os.environ.get("ROS_DOMAIN_ID", "")
+    return int(value) if value.isdigit() else 1 + os.getpid() % DOMAIN_ID_SPAN
+
+
+def child_env(domain: int) -> dict[str, str]:
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env["ROS_DOMAIN_ID"] = str(domain)
+    env["PYTHONUNBUFFERED"] = "1"
+    env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
+    return env
+
+
+def executable(package: str, name: str, env: dict[str, str]) -> str:
+    """``lib/<package>/<name>`` over AMENT_PREFIX_PATH; FileNotFoundError says how to install it."""
+    for prefix in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        candidate = Path(prefix) / "lib" / package / name
+        if prefix and candidate.is_file() and os.access(candidate, os.X_OK):
+            return str(candidate)
+    raise FileNotFoundError(f"{package}/{name} is not installed under AMENT_PREFIX_PATH "
+                            "(scripts/mavts setup, then source scripts/activate)")
+
+
+def stop_group(process: subprocess.Popen) -> None:
+    """SIGCONT (a row may have left it stopped), SIGINT the group, SIGKILL what lingers."""
+    for sig in (signal.SIGCONT, signal.SIGINT):
+        try:
+            os.killpg(process.pid, sig)
+        except ProcessLookupError:
+            return
+    try:
+        process.wait(timeout=STOP_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        os.killpg(process.pid, signal.SIGKILL)
+        process.wait(timeout=STOP_TIMEOUT_S)
+
+
+@contextmanager
+def node_process(command: list[str], env: dict[str, str], log_path: Path) -> Iterator[subprocess.Popen]:
+    """``command`` in its own process group, output in ``log_path``; stopped on exit."""
+    with open(log_path, "w", encoding="utf-8") as log:
+        process = subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT,
+                                   stdin=subprocess.DEVNULL, start_new_session=True)
+        try:
+            yield process
+        finally:
+            stop_group(process)
+
+
+@contextmanager
+def client_node(name: str, domain: int) -> Iterator[tuple[Node, SingleThreadedExecutor]]:
+    """A node of the harness on its own Context in ``domain``."""
+    context = Context()
+    rclpy.init(context=context, domain_id=domain)
+    node = rclpy.create_node(name, context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        yield node, executor
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def spin_until(executor: SingleThreadedExecutor, done: Callable[[], bool], timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if done():
+            return True
+        executor.spin_once(timeout_sec=0.01)
+    return done()
+
+
+def spin_for(executor: SingleThreadedExecutor, duration_s: float, each: Callable[[], None] | None = None) -> None:
+    """Spin for ``duration_s``, calling ``each`` between callbacks (e.g. a stand-in's publisher)."""
+    deadline = time.monotonic() + duration_s
+    while time.monotonic() < deadline:
+        if each is not None:
+            each()
+        executor.spin_once(timeout_sec=0.01)
+
+
+def rss_kib(pid: int) -> int:
+    """Resident set size of ``pid`` [KiB] from /proc (0 when gone)."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    except OSError:
+        pass
+    return 0
