@@ -10,7 +10,10 @@ the load reference the Controller tracks. Three pieces live here:
   every obstacle grown by a margin), so a bad goal is refused with a reason
   and the last valid reference stays in force;
 * joystick integration: the sticks move the goal at bounded speed, and a
-  move that would leave the admissible set is not applied.
+  move that would leave the admissible set is not applied;
+* the reaction to a vehicle the link marks offline: airborne, HOLD where the
+  load is at once, then LANDING ("land here") once it has stayed offline for
+  ``offline_hold_s``; no TAKEOFF or FLIGHT request is taken while one is offline.
 
 Frames: world {E} with z DOWN (an altitude of h metres is z = -h).
 """
@@ -91,6 +94,7 @@ class DecisionLimits:
     joystick_max_speed_m_s : goal speed at full stick [m/s].
     joystick_max_yaw_rate_rad_s : goal yaw rate at full stick [rad/s].
     joystick_deadband : stick magnitude ignored around centre [-].
+    offline_hold_s : a vehicle offline this long in HOLD turns the hold into a landing [s].
     """
 
     tilt_cos_band: tuple[float, float] = (0.8, 0.85)
@@ -106,6 +110,7 @@ class DecisionLimits:
     joystick_max_speed_m_s: float = 1.0
     joystick_max_yaw_rate_rad_s: float = 0.5
     joystick_deadband: float = 0.05
+    offline_hold_s: float = 2.0
 
     def __post_init__(self) -> None:
         low, high = (float(v) for v in self.tilt_cos_band)
@@ -117,7 +122,8 @@ class DecisionLimits:
         if not math.isfinite(float(self.vertical_lead_m)) or self.vertical_lead_m <= 0.0:
             raise ValueError(f"vertical_lead_m must be finite and > 0, got {self.vertical_lead_m}")
         for name in ("obstacle_margin_m", "takeoff_height_m", "position_tolerance_m", "attitude_tolerance_rad",
-                     "landed_speed_m_s", "joystick_max_speed_m_s", "joystick_max_yaw_rate_rad_s"):
+                     "landed_speed_m_s", "joystick_max_speed_m_s", "joystick_max_yaw_rate_rad_s",
+                     "offline_hold_s"):
             value = float(getattr(self, name))
             if not math.isfinite(value) or value < 0.0:
                 raise ValueError(f"{name} must be finite and >= 0, got {value}")
@@ -191,6 +197,8 @@ class DecisionLogic:
     landing_position_m: FloatArray | None = None
     goal_sequence: int = 0
     last_state: LoadState | None = field(default=None, repr=False)
+    offline_vehicles: frozenset[int] = frozenset()
+    offline_since_s: float | None = None
 
     # ----------------------------------------------------------------- inputs
     def update_state(self, state: LoadState) -> FlightMode:
@@ -224,6 +232,8 @@ class DecisionLogic:
             return Outcome(False, f"{self.mode.name} -> {target.name} is not allowed (from {self.mode.name}: {allowed})")
         if self.last_state is None:
             return Outcome(False, "no load state received yet")
+        if target in (FlightMode.TAKEOFF, FlightMode.FLIGHT) and self.offline_vehicles:
+            return Outcome(False, f"vehicles {sorted(self.offline_vehicles)} offline: no {target.name}")
         if target == FlightMode.FLIGHT and self.goal_position_m is None:
             return Outcome(False, "no goal set: send a goal_pose before switching to FLIGHT")
         if target == FlightMode.HOLD:
@@ -236,6 +246,30 @@ class DecisionLogic:
         previous = self.mode
         self.mode = target
         return Outcome(True, f"{previous.name} -> {target.name}")
+
+    def update_link(self, offline: frozenset[int], now_s: float) -> Outcome | None:
+        """The vehicles the link marks offline at ``now_s`` [s]; returns the automatic transition, if any.
+
+        Airborne (TAKEOFF, FLIGHT) with one offline: HOLD where the load is. In HOLD with one offline for
+        ``offline_hold_s``: LANDING where the load is. A vehicle back online leaves the mode as it is: the
+        operator decides whether to fly on.
+        """
+        self.offline_vehicles = frozenset(int(v) for v in offline)
+        if not self.offline_vehicles:
+            self.offline_since_s = None
+            return None
+        if self.offline_since_s is None:
+            self.offline_since_s = now_s
+        names = sorted(self.offline_vehicles)
+        if self.mode in (FlightMode.TAKEOFF, FlightMode.FLIGHT) and self.last_state is not None:
+            previous, self.mode = self.mode, FlightMode.HOLD
+            self._enter_hold(self.last_state)
+            return Outcome(True, f"{previous.name} -> HOLD (automatic): vehicles {names} offline")
+        if self.mode == FlightMode.HOLD and now_s - self.offline_since_s >= self.limits.offline_hold_s:
+            outcome = self.request_mode(FlightMode.LANDING)
+            return Outcome(True, f"{outcome.reason} (automatic): vehicles {names} offline for "
+                                 f"{now_s - self.offline_since_s:.2f} s")
+        return None
 
     def set_goal(self, position_m: ArrayLike, rotation: ArrayLike) -> Outcome:
         """Operator's goal pose; refused (goal unchanged) when not admissible."""

@@ -296,7 +296,22 @@ RESYNC_TIMEOUT_S = 0.5
 BITRATE_BIT_S = 1_000_000
 BUS_LOAD_TARGET = 0.30
 FAILSAFE_THRUST_FRACTION = 0.9
-"""Failsafe thrust = this fraction of the last valid thrust (a slow descent)."""
+"""Failsafe thrust = this fraction of the last valid thrust (used while the vehicle has no vertical-velocity estimate)."""
+FAILSAFE_HOLD_S = 2.0
+"""In failsafe the vehicle first holds its height level for this long, then descends [s]."""
+FAILSAFE_DESCENT_RATE_M_S = 0.5
+"""Controlled failsafe descent rate [m/s, down]: touchdown as from a 1.3 cm drop."""
+FAILSAFE_VELOCITY_GAIN_1_S = 2.0
+"""Vertical-velocity feedback of the failsafe (a 0.5 s time constant) [1/s]."""
+FAILSAFE_ACCEL_LIMIT_M_S2 = 0.3 * GRAVITY_M_S2
+"""|vertical acceleration| the failsafe commands: thrust within ±30 % of the hover share [m/s²]."""
+HOVER_SHARE_TIME_CONSTANT_S = 1.0
+"""Low-pass of the valid thrust setpoints that is the vehicle's hover-share estimate [s]."""
+FAILSAFE_LANDED_SPEED_M_S = 0.1
+FAILSAFE_LANDED_S = 1.0
+"""Descending and slower than FAILSAFE_LANDED_SPEED_M_S for this long: landed, thrust off [s]."""
+VERTICAL_VELOCITY_MAX_AGE_S = 0.1
+"""An older vertical-velocity estimate is not used: the failsafe falls back to the thrust fraction [s]."""
 
 
 def serial_delta(new: int, old: int, modulo: int) -> int:

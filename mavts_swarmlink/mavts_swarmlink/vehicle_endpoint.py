@@ -7,6 +7,12 @@ time ``now_s`` (monotonic seconds) from the caller, and the bus is optional
 (``handle`` works on frames handed in directly), so a ROS node or the plant
 wraps it in a few lines and tests are deterministic.
 
+The failsafe setpoint is level at the last yaw; its thrust comes from
+:mod:`mavts_swarmlink.failsafe_descent` (hold height, then a controlled descent
+at a stated rate on the vehicle's own vertical-velocity estimate, thrust off once
+landed) while the host feeds a fresh vertical velocity (:meth:`VehicleEndpoint.estimate`),
+else ``failsafe_thrust_fraction`` × the last valid thrust.
+
 State machine (heartbeat MODE)::
 
     DISARMED --COMMAND arm--> ARMED (if N consecutive valid ticks, else FAILSAFE)
@@ -25,6 +31,7 @@ import can
 
 from mavts_swarmlink.codec import FrameCodec, default_codec
 from mavts_swarmlink.endpoint_base import EndpointBase, TxFrames, next_due_s
+from mavts_swarmlink.failsafe_descent import DescentConfig, DescentPhase, FailsafeDescent, HoverShare
 from mavts_swarmlink.frames import (
     Heartbeat,
     Setpoint,
@@ -52,6 +59,7 @@ from mavts_swarmlink.protocol import (
     TELEMETRY_PARTS,
     TELEMETRY_RATE_HZ,
     TICK_MODULO,
+    VERTICAL_VELOCITY_MAX_AGE_S,
     FlightMode,
     Health,
     Kind,
@@ -81,13 +89,17 @@ class VehicleConfig:
     """The load computer is offline after this long without its heartbeat."""
     resync_timeout_s: float = RESYNC_TIMEOUT_S
     failsafe_thrust_fraction: float = FAILSAFE_THRUST_FRACTION
-    """Failsafe thrust = this fraction of the last valid thrust [1]."""
+    """Failsafe thrust = this fraction of the last valid thrust [1] (no vertical-velocity estimate)."""
+    descent: DescentConfig = DescentConfig()
+    """The controlled failsafe descent (with a vertical-velocity estimate)."""
+    vertical_velocity_max_age_s: float = VERTICAL_VELOCITY_MAX_AGE_S
 
     def __post_init__(self) -> None:
         check_vehicle_id(self.vehicle_id)
         check_max_thrust(self.max_thrust_n)
         for name in ("setpoint_timeout_s", "max_setpoint_age_s", "heartbeat_period_s", "telemetry_period_s",
-                     "load_offline_timeout_s", "resync_timeout_s"):
+                     "load_offline_timeout_s", "resync_timeout_s",
+                     "vertical_velocity_max_age_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name} = {value!r} must be a positive finite time [s]")
@@ -121,6 +133,12 @@ class VehicleOutput:
     """Setpoint to track (the latest valid one, or the failsafe one); None: motors off."""
     tick: int | None
     """Tick of the applied Swarmlink setpoint; None when it is not a received one."""
+
+
+def vertical_fraction(q: tuple[float, float, float, float]) -> float:
+    """e3' R e3 of the attitude ``q``: the share of a thrust along -R e3 that lifts (1 when level)."""
+    _, x, y, _ = q
+    return 1.0 - 2.0 * (x * x + y * y)
 
 
 def level_quaternion(q: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
@@ -177,6 +195,11 @@ class VehicleEndpoint(EndpointBase):
         self.telemetry_sent = 0
         """Telemetry samples (3 frames each) handed to the bus."""
         self.heartbeats_sent = 0
+        self.hover_share = HoverShare(config.descent.hover_time_constant_s)
+        """Hover-share estimate [N]: low-pass of the lifting part of the valid thrust setpoints while ARMED."""
+        self.descent = FailsafeDescent(config.descent)
+        self.vertical_velocity_m_s: float | None = None
+        self.vertical_velocity_time_s: float | None = None
 
     # ----------------------------------------------------------------- receive
     def handle(self, message: can.Message, now_s: float) -> Reason:
@@ -268,6 +291,8 @@ class VehicleEndpoint(EndpointBase):
                        and now_s - self.last_valid_time_s <= self.config.setpoint_timeout_s)
         self.valid_streak = self.valid_streak + 1 if consecutive else 1
         self.last_setpoint, self.last_setpoint_tick, self.last_valid_time_s = setpoint, self.tick, now_s
+        if self.mode == NodeMode.ARMED:
+            self.hover_share.update(setpoint.thrust_n * vertical_fraction(setpoint.quaternion_wxyz), now_s)
         if self._collected is not None:
             self._collected.append(setpoint)
         if self.mode == NodeMode.FAILSAFE and self.valid_streak >= self.config.recovery_ticks:
@@ -283,6 +308,8 @@ class VehicleEndpoint(EndpointBase):
             self.mode = NodeMode.DISARMED
         elif self.mode == NodeMode.DISARMED:
             self.mode = NodeMode.ARMED if self._streak_ok(now_s) else NodeMode.FAILSAFE
+            if self.mode == NodeMode.FAILSAFE:
+                self.descent.start(now_s)
 
     def _fresh(self, now_s: float) -> bool:
         return self.last_valid_time_s is not None and now_s - self.last_valid_time_s <= self.config.setpoint_timeout_s
@@ -296,6 +323,7 @@ class VehicleEndpoint(EndpointBase):
         if self.mode == NodeMode.ARMED and not self._fresh(now_s):
             self.mode = NodeMode.FAILSAFE
             self.valid_streak = 0
+            self.descent.start(now_s)
         elif self.mode == NodeMode.FAILSAFE and not self._fresh(now_s):
             self.valid_streak = 0
         return self.mode
@@ -306,16 +334,40 @@ class VehicleEndpoint(EndpointBase):
         if mode == NodeMode.ARMED:
             return VehicleOutput(mode, self.last_setpoint, self.last_setpoint_tick)
         if mode == NodeMode.FAILSAFE:
-            return VehicleOutput(mode, self.failsafe_setpoint(), None)
+            return VehicleOutput(mode, self.failsafe_setpoint(now_s), None)
         return VehicleOutput(mode, None, None)
 
-    def failsafe_setpoint(self) -> Setpoint:
-        """Level attitude at the last yaw, zero body rate, a fraction of the last thrust."""
+    def estimate(self, vertical_velocity_m_s: float, now_s: float) -> None:
+        """The flight controller's vertical velocity [m/s; {E}, z down] at ``now_s`` (its EKF's)."""
+        if math.isfinite(vertical_velocity_m_s):
+            self.vertical_velocity_m_s, self.vertical_velocity_time_s = float(vertical_velocity_m_s), now_s
+
+    def _velocity(self, now_s: float) -> float | None:
+        if self.vertical_velocity_time_s is None or \
+                now_s - self.vertical_velocity_time_s > self.config.vertical_velocity_max_age_s:
+            return None
+        return self.vertical_velocity_m_s
+
+    def failsafe_phase(self, now_s: float) -> DescentPhase | None:
+        """Phase of the controlled descent; None when not in failsafe or without it (thrust fraction)."""
+        if self.update(now_s) != NodeMode.FAILSAFE or self.hover_share.thrust_n is None or \
+                self._velocity(now_s) is None:
+            return None
+        return self.descent.phase
+
+    def failsafe_setpoint(self, now_s: float | None = None) -> Setpoint:
+        """Level attitude at the last yaw, zero body rate; thrust of the controlled descent at ``now_s``
+        (with a hover share and a fresh vertical velocity), else a fraction of the last thrust."""
         last = self.last_setpoint
         if last is None:
             return Setpoint(self.vehicle_id, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
-        return Setpoint(self.vehicle_id, level_quaternion(last.quaternion_wxyz), (0.0, 0.0, 0.0),
-                        self.config.failsafe_thrust_fraction * last.thrust_n)
+        velocity = None if now_s is None else self._velocity(now_s)
+        hover = self.hover_share.thrust_n
+        if velocity is None or hover is None:
+            thrust = self.config.failsafe_thrust_fraction * last.thrust_n
+        else:
+            thrust = self.descent.thrust_n(hover, velocity, now_s, self.config.max_thrust_n)
+        return Setpoint(self.vehicle_id, level_quaternion(last.quaternion_wxyz), (0.0, 0.0, 0.0), thrust)
 
     def load_online(self, now_s: float) -> bool:
         return (self.load_heartbeat_time_s is not None

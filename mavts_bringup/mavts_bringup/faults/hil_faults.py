@@ -5,8 +5,12 @@ the promises. The bounds quoted here are the constants the injections judge agai
 """
 from __future__ import annotations
 
-from mavts_bringup.faults import hil_operator
+from mavts_bringup.faults import hil_node, hil_operator
 from mavts_bringup.faults.model import FaultCase, FaultContext, FaultResult
+
+
+def _controller_stops(ctx: FaultContext) -> FaultResult:
+    return hil_node.run(ctx)
 
 
 def _operator(ctx: FaultContext) -> FaultResult:
@@ -14,6 +18,20 @@ def _operator(ctx: FaultContext) -> FaultResult:
 
 
 CASES: tuple[FaultCase, ...] = (
+    FaultCase(
+        name=hil_node.NAME, category="node",
+        fault="the controller stops publishing: frozen (SIGSTOP) for 0.2 s, for 1 s, then for good, in a hover",
+        detection=f"every vehicle FAILSAFE on the bus and swarmlink/link_health setpoints_stale within "
+                  f"{hil_node.DETECTION_BOUND_S:.2f} s (50 ms setpoint timeout + one telemetry period + 50 ms)",
+        reaction=f"vehicles level at their hover share, holding height for {hil_node.FAILSAFE_HOLD_S:g} s "
+                 f"(within {hil_node.HOLD_BAND_M:g} m), then a level descent at "
+                 f"{hil_node.FAILSAFE_DESCENT_RATE_M_S:g} ± {hil_node.RATE_BAND_M_S:g} m/s on each vehicle's "
+                 "vertical velocity; tilt stays in the band",
+        recovery=f"re-engaged only after {hil_node.RECOVERY_TICKS} valid ticks, within "
+                 f"{hil_node.REENGAGE_BOUND_S:g} s of SIGCONT; for good: touchdown at the descent rate, motors "
+                 "off once landed",
+        test="test/test_faults_hil.py::test_controller_stops_failsafe_recovery_and_descent",
+        run=_controller_stops, where="hil"),
     FaultCase(
         name=hil_operator.NAME, category="operator",
         fault="goals that are NaN, inside an obstacle, outside the tilt band or workspace, not a rotation, in "

@@ -4,6 +4,7 @@ Subscribes (relative names, so a namespace works):
   ``load/state``  mavts_msgs/LoadState       measured load (ground pose, auto transitions)
   ``goal_pose``   geometry_msgs/PoseStamped  goal of the system COM + load attitude, frame ``world``
   ``joy``         sensor_msgs/Joy            sticks move the goal (FLIGHT only)
+  ``swarmlink/link_health``  mavts_msgs/LinkHealthArray  vehicles offline: HOLD, then LANDING
 Serves:
   ``set_mode``    mavts_msgs/srv/SetMode     idle / take-off / flight / hold / landing
 Publishes:
@@ -36,6 +37,7 @@ from mavts_controller.nodes.node_params import (
     run_nodes,
 )
 from mavts_msgs.msg import FlightMode as FlightModeMsg
+from mavts_msgs.msg import LinkHealthArray
 from mavts_msgs.msg import LoadReference as LoadReferenceMsg
 from mavts_msgs.msg import LoadState as LoadStateMsg
 from mavts_msgs.srv import SetMode
@@ -59,6 +61,7 @@ PARAMETERS = MISSION_PARAMETERS + (
     ParamSpec("joystick_axes", [1, 0, 4, 3], "index", "Joy axes driving goal x, y, z, yaw", 0, 64),
     ParamSpec("joystick_axis_signs", [1.0, -1.0, -1.0, -1.0], "1", "sign of each of those axes (z down)", -1.0, 1.0),
     ParamSpec("publish_rate_hz", 10.0, "Hz", "reference republish rate", 0.5, 200.0),
+    ParamSpec("offline_hold_s", 2.0, "s", "a vehicle offline this long in HOLD: LANDING", 0.0, 600.0),
     ParamSpec("vehicle_yaw_rad", 0.0, "rad", "yaw reference psi of every vehicle (46)", -3.1416, 3.1416),
 )
 
@@ -80,7 +83,7 @@ def limits_from_parameters(values: dict) -> DecisionLimits:
             attitude_tolerance_rad=values["attitude_tolerance_rad"], landed_speed_m_s=values["landed_speed_m_s"],
             joystick_max_speed_m_s=values["joystick_max_speed_m_s"],
             joystick_max_yaw_rate_rad_s=values["joystick_max_yaw_rate_rad_s"],
-            joystick_deadband=values["joystick_deadband"])
+            joystick_deadband=values["joystick_deadband"], offline_hold_s=values["offline_hold_s"])
     except ValueError as error:
         raise ParameterError(str(error)) from error
 
@@ -100,8 +103,9 @@ class DecisionNode(Node):
         self.create_subscription(LoadStateMsg, "load/state", self._on_state, CONTROL_QOS)
         self.create_subscription(PoseStamped, "goal_pose", self._on_goal, OPERATOR_QOS)
         self.create_subscription(Joy, "joy", self._on_joy, OPERATOR_QOS)
+        self.create_subscription(LinkHealthArray, "swarmlink/link_health", self._on_link_health, DIAGNOSTIC_QOS)
         self.create_service(SetMode, "set_mode", self._on_set_mode)
-        self.create_timer(1.0 / self._values["publish_rate_hz"], self._publish_reference)
+        self.create_timer(1.0 / self._values["publish_rate_hz"], self._on_timer)
         self.get_logger().info(f"decision ready: mode {self._logic.mode.name}, tilt band "
                                f"{self._logic.limits.tilt_cos_band}, {len(self._logic.limits.obstacles)} obstacles")
 
@@ -124,6 +128,20 @@ class DecisionNode(Node):
         after = self._logic.update_state(state)
         if after != before:
             self._event("mode", Outcome(True, f"{before.name} -> {after.name} (automatic)"))
+            self._publish_reference()
+
+    def _on_link_health(self, message: LinkHealthArray) -> None:
+        offline = frozenset(int(n.node_id) for n in message.nodes if not n.online)
+        if offline != self._logic.offline_vehicles:
+            text = f"link: vehicles {sorted(offline)} offline" if offline else "link: every vehicle online"
+            self.get_logger().warning(text)
+            self._events_pub.publish(String(data=text))
+        self._link_transition(offline)
+
+    def _link_transition(self, offline: frozenset[int]) -> None:
+        outcome = self._logic.update_link(offline, self.get_clock().now().nanoseconds * 1e-9)
+        if outcome is not None:
+            self._event("mode", outcome)
             self._publish_reference()
 
     def _on_goal(self, message: PoseStamped) -> None:
@@ -165,6 +183,11 @@ class DecisionNode(Node):
         if outcome.accepted:
             self._publish_reference()
         return response
+
+    def _on_timer(self) -> None:
+        if self._logic.offline_vehicles:  # HOLD -> LANDING comes with time, not with a message
+            self._link_transition(self._logic.offline_vehicles)
+        self._publish_reference()
 
     def _publish_reference(self) -> None:
         reference = self._logic.reference()

@@ -9,7 +9,10 @@ mode: IDLE disarms the vehicles, any other mode arms them with that mode
 ``vehicles/telemetry`` (mavts_msgs/VehicleTelemetryArray, when telemetry
 arrives), ``swarmlink/link_health`` (mavts_msgs/LinkHealthArray) and, with
 ``publish_raw_frames``, every frame on ``swarmlink/can_frames``
-(mavts_msgs/CanFrame). ``can_log_path`` writes the traffic with python-can's
+(mavts_msgs/CanFrame). Link health also goes out at once when a vehicle goes
+offline or online and when the controller's setpoints stop (none for longer
+than the vehicles' setpoint timeout: ``setpoints_stale``) or resume, so a
+listener learns of either within one poll period. ``can_log_path`` writes the traffic with python-can's
 writers (``.log`` candump, ``.asc``, ``.blf``).
 
 The protocol lives in :mod:`mavts_swarmlink.load_link`; this node converts.
@@ -39,7 +42,7 @@ from mavts_swarmlink.frames import Telemetry
 from mavts_swarmlink.load_link import LinkConfig, LoadLink
 from mavts_swarmlink.nodes.bus_params import BUS_PARAMETERS, bus_config
 from mavts_swarmlink.nodes.conversions import can_frame_to_msg, link_health_to_msg, setpoints_from_msg, telemetry_to_msg
-from mavts_swarmlink.protocol import FlightMode, NodeMode
+from mavts_swarmlink.protocol import SETPOINT_TIMEOUT_S, FlightMode, NodeMode
 
 PARAMETERS = BUS_PARAMETERS + (
     ParamSpec("poll_rate_hz", 100.0, "Hz", "rate of reading telemetry/heartbeats off the bus (setpoints go out at once)",
@@ -78,6 +81,9 @@ class SwarmlinkNode(Node):
         self._flight_mode = FlightMode.IDLE
         self._next_command_s = now
         self._rejected_setpoints = 0
+        self._last_setpoints_s: float | None = None
+        self._setpoints_stale = False
+        self._setpoint_outages = 0
         self._telemetry_pub = self.create_publisher(VehicleTelemetryArray, "vehicles/telemetry", CONTROL_QOS)
         self._health_pub = self.create_publisher(LinkHealthArray, "swarmlink/link_health", DIAGNOSTIC_QOS)
         self.create_subscription(VehicleSetpointArray, "controller/setpoints", self._on_setpoints, CONTROL_QOS)
@@ -95,6 +101,7 @@ class SwarmlinkNode(Node):
     def _on_setpoints(self, message: VehicleSetpointArray) -> None:
         try:
             self._link.send_tick(setpoints_from_msg(message), time.monotonic())
+            self._last_setpoints_s = time.monotonic()
         except ValueError as error:
             # A rejected value never reaches the bus; the vehicles keep their last valid tick (then failsafe).
             self._rejected_setpoints += 1
@@ -124,16 +131,32 @@ class SwarmlinkNode(Node):
         if now >= self._next_command_s:
             self._link.send_command(self._arm, self._flight_mode, now)
             self._next_command_s = now + self._command_period_s
+        online_before = [v.online for v in self._link.vehicles.values()]
         delivered = self._link.poll(now, rx_timestamps=True)  # ages from bus timestamps, not from this call
         self._link.send_due(now)
+        stale = self._last_setpoints_s is not None and now - self._last_setpoints_s > SETPOINT_TIMEOUT_S
+        changed = stale != self._setpoints_stale
+        if changed:
+            self._setpoints_stale = stale
+            self._setpoint_outages += stale
+            if stale:
+                self.get_logger().warning(f"no setpoints from the controller for {now - self._last_setpoints_s:.3f} s")
+            else:
+                self.get_logger().info("setpoints from the controller resumed")
+        if changed or online_before != [v.online for v in self._link.vehicles.values()]:
+            self._on_health()
         if any(isinstance(item, Telemetry) for item in delivered):
             latest = [v.telemetry for v in self._link.vehicles.values() if v.telemetry is not None]
             self._telemetry_pub.publish(telemetry_to_msg(latest, self.get_clock().now().to_msg()))
 
     def _on_health(self) -> None:
-        self._health_pub.publish(link_health_to_msg(
+        message = link_health_to_msg(
             self._link.vehicles.values(), self._link.counters, self.get_clock().now().to_msg(),
-            lambda t_s: seconds_to_ros_time(self._clock_offset_s, t_s), self._channel))
+            lambda t_s: seconds_to_ros_time(self._clock_offset_s, t_s), self._channel)
+        message.setpoint_age_s = -1.0 if self._last_setpoints_s is None else time.monotonic() - self._last_setpoints_s
+        message.setpoints_stale = self._setpoints_stale
+        message.setpoint_outages = self._setpoint_outages
+        self._health_pub.publish(message)
 
     def destroy_node(self) -> None:
         try:

@@ -7,8 +7,12 @@ fresh and addressed to it), publishes what each flight controller must track
 on ``plant/vehicle_commands`` (mavts_msgs/VehicleSetpointArray: the latest
 valid setpoint, the vehicle-side failsafe setpoint, or motors off), and sends
 each vehicle's heartbeat and telemetry built from ``plant/vehicle_states``
-(mavts_msgs/VehicleTelemetryArray). The protocol and the failsafe live in
-:mod:`mavts_swarmlink.vehicle_endpoint`.
+(mavts_msgs/VehicleTelemetryArray). Each flight controller's vertical-velocity
+estimate (its EKF's, which the failsafe descent flies on) is the simulated
+system's: ``linear_velocity.z`` of ``load/state`` (mavts_msgs/LoadState, the
+system COM; a vehicle's own differs by the rotation term, |omega0| x 0.4 m on
+prototype_3quad). The protocol and the failsafe live in
+:mod:`mavts_swarmlink.vehicle_endpoint` and :mod:`mavts_swarmlink.failsafe_descent`.
 """
 from __future__ import annotations
 
@@ -16,9 +20,10 @@ import sys
 import time
 
 from mavts_controller.nodes.node_params import CONTROL_QOS, ParameterError, ParamSpec, declare_parameters, run_nodes
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 
-from mavts_msgs.msg import VehicleSetpointArray, VehicleTelemetryArray
+from mavts_msgs.msg import LoadState, VehicleSetpointArray, VehicleTelemetryArray
 from mavts_swarmlink.bus import open_bus
 from mavts_swarmlink.endpoint_base import receive_time_s
 from mavts_swarmlink.nodes.bus_params import BUS_PARAMETERS, bus_config
@@ -29,7 +34,12 @@ from mavts_swarmlink.vehicle_endpoint import VehicleConfig, VehicleEndpoint, Veh
 PARAMETERS = BUS_PARAMETERS + (
     ParamSpec("rate_hz", 200.0, "Hz", "rate of reading the bus and updating the flight controllers", 10.0, 5000.0),
     ParamSpec("keepalive_s", 0.05, "s", "republish unchanged flight-controller setpoints at least this often", 0.005, 1.0),
+    ParamSpec("silent_vehicle_ids", [0], "Swarmlink node id",
+              "simulated failure, settable at run time: these vehicles' CAN transmitters send nothing (no "
+              "heartbeat, no telemetry; they still receive); [0]: none", 0, 15),
 )
+
+PARAMETER_SPECS = {spec.name: spec for spec in PARAMETERS}
 
 
 class VehicleBridgeNode(Node):
@@ -48,17 +58,39 @@ class VehicleBridgeNode(Node):
             raise ParameterError(str(error)) from error
         self._reports: dict[int, VehicleReport] = {}
         self._modes = {endpoint.vehicle_id: endpoint.mode for endpoint in self._endpoints}
+        self._phases: dict[int, object] = {endpoint.vehicle_id: None for endpoint in self._endpoints}
         self._keepalive_s = values["keepalive_s"]
+        self._silent = frozenset(int(v) for v in values["silent_vehicle_ids"]) - {0}
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self._last_signature: tuple | None = None
         self._last_publish_s = -float("inf")
         self._commands_pub = self.create_publisher(VehicleSetpointArray, "plant/vehicle_commands", CONTROL_QOS)
         self.create_subscription(VehicleTelemetryArray, "plant/vehicle_states", self._on_states, CONTROL_QOS)
+        self.create_subscription(LoadState, "load/state", self._on_load_state, CONTROL_QOS)
         self.create_timer(1.0 / values["rate_hz"], self._on_timer)
         self.get_logger().info(f"vehicle bridge for vehicles {[e.vehicle_id for e in self._endpoints]} on "
                                f"{values['can_interface']}:{values['can_channel']}")
 
     def _on_states(self, message: VehicleTelemetryArray) -> None:
         self._reports.update(reports_from_msg(message))
+
+    def _on_set_parameters(self, parameters) -> SetParametersResult:
+        for parameter in parameters:
+            if parameter.name == "silent_vehicle_ids":
+                try:
+                    silent = frozenset(int(v) for v in PARAMETER_SPECS["silent_vehicle_ids"].check(
+                        list(parameter.value))) - {0}
+                except (ParameterError, TypeError) as error:
+                    return SetParametersResult(successful=False, reason=str(error))
+                if silent != self._silent:
+                    self.get_logger().warning(f"simulated failure: transmitters of vehicles {sorted(silent)} silent")
+                self._silent = silent
+        return SetParametersResult(successful=True)
+
+    def _on_load_state(self, message: LoadState) -> None:
+        now = time.monotonic()
+        for endpoint in self._endpoints:
+            endpoint.estimate(float(message.linear_velocity.z), now)
 
     def _on_timer(self) -> None:
         now = time.monotonic()
@@ -70,6 +102,9 @@ class VehicleBridgeNode(Node):
         outputs = [endpoint.output(now) for endpoint in self._endpoints]
         for endpoint, output in zip(self._endpoints, outputs):
             self._log_mode_change(endpoint.vehicle_id, output.mode)
+            self._log_failsafe_phase(endpoint.vehicle_id, endpoint.failsafe_phase(now))
+            if endpoint.vehicle_id in self._silent:
+                continue
             try:
                 endpoint.send_due(now, self._reports.get(endpoint.vehicle_id))
             except ValueError as error:
@@ -99,6 +134,13 @@ class VehicleBridgeNode(Node):
             self.get_logger().warning(text)
         else:
             self.get_logger().info(text)
+
+    def _log_failsafe_phase(self, vehicle_id: int, phase) -> None:
+        if self._phases.get(vehicle_id) == phase:
+            return
+        self._phases[vehicle_id] = phase
+        if phase is not None:
+            self.get_logger().warning(f"vehicle {vehicle_id}: failsafe {phase.value}")
 
     def destroy_node(self) -> None:
         try:

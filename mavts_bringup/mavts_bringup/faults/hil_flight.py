@@ -1,0 +1,163 @@
+"""One HIL flight for the node and link rows: ``scripts/mavts hil`` started, flown to a hover, injected, read.
+
+The flight is the real graph (plant, swarmlink_hil, controller, decision, operator, recorder) on the virtual
+bus, started by the orchestrator exactly as ``scripts/mavts hil`` does, with a hop scenario whose goal the
+operator holds for long (``settle_s`` longer than the row), so the row injects while the load hovers at the
+goal. The harness watches ``load/state`` with a client node of its own, injects (signals to the process groups
+the orchestrator recorded in ``processes.json``, parameters of the simulated vehicles), then interrupts the
+orchestrator, which stops the graph and closes the recording; the row is judged from ``recording.mcap``.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterator
+
+from mavts_controller.nodes.node_params import CONTROL_QOS
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+from mavts_bringup.faults.hil_support import child_env, client_node, domain_id, spin_until
+from mavts_msgs.msg import LoadState
+
+NAMESPACE = "/mavts"
+GOAL_M = (0.5, 0.0, -1.2)
+GROUND_Z_M = 0.0
+GOAL_TOLERANCE_M = 0.15
+SCENARIO = """\
+name: {name}
+duration_s: 300.0
+initial: {{position_m: [0.0, 0.0, {ground}], rotation_vector_rad: [0.2, 0.0, 0.0]}}
+goal: {{position_m: [{gx}, {gy}, {gz}], rotation_vector_rad: [0.15, 0.0, 0.0]}}
+obstacles:
+  - {{center_m: [0.3, 1.2, -0.8], radius_m: 0.3}}
+constraints: {{load_tilt_cos: [0.95, 1.0], joint_cos_min: 0.7, angular_rate_max_rad_s: 1.0}}
+disturbance: {{vehicle_rad_s2: 0.2, load_m_s2: 0.2, load_rad_s2: 0.2}}
+randomize: {{position_m: [0.0, 0.0, 0.0], yaw_rad: 0.0}}
+tolerances: {{position_m: {tol}, attitude_rad: 0.1, settle_window_s: 250.0}}
+"""
+HOVER_TIMEOUT_S = 240.0  # graph start (the first NMPC build compiles; cached afterwards), take-off, flight
+STOP_TIMEOUT_S = 90.0
+
+
+@dataclass
+class Flight:
+    """A running HIL flight and what the harness saw of it (times: time.time(), as the recording's)."""
+
+    process: subprocess.Popen
+    out: Path
+    node: Node
+    executor: SingleThreadedExecutor
+    states: list[tuple[float, LoadState]] = field(default_factory=list)
+    marks: dict[str, Any] = field(default_factory=dict)
+
+    def pgid(self, name: str) -> int:
+        return int(json.loads((self.out / "processes.json").read_text())[name]["pgid"])
+
+    def signal(self, name: str, sig: int) -> float:
+        """Signal the process group of node ``name``; returns the time it was sent."""
+        now = time.time()
+        os.killpg(self.pgid(name), sig)
+        return now
+
+    def spin(self, duration_s: float) -> None:
+        deadline = time.monotonic() + duration_s
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.01)
+            if self.process.poll() is not None:
+                raise RuntimeError(f"the HIL run ended early (exit {self.process.returncode}): "
+                                   f"{self.process.stderr.read()[-3000:] if self.process.stderr else ''}")
+
+    def position(self) -> tuple[float, float, float] | None:
+        if not self.states:
+            return None
+        p = self.states[-1][1].pose.position
+        return (p.x, p.y, p.z)
+
+    def speed(self) -> float:
+        if not self.states:
+            return math.inf
+        v = self.states[-1][1].linear_velocity
+        return math.sqrt(v.x ** 2 + v.y ** 2 + v.z ** 2)
+
+    def wait(self, predicate, timeout_s: float, what: str) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if predicate():
+                return
+            self.spin(0.05)
+        raise RuntimeError(f"timed out after {timeout_s:.0f} s waiting for {what}; "
+                           f"load at {self.position()}")
+
+    def at_goal(self) -> bool:
+        p = self.position()
+        return p is not None and math.dist(p, GOAL_M) <= GOAL_TOLERANCE_M and self.speed() < 0.1
+
+    def landed(self) -> bool:
+        p = self.position()
+        return p is not None and abs(p[2] - GROUND_Z_M) <= 0.05 and self.speed() < 0.05
+
+
+@contextmanager
+def hil_flight(out: Path, seed: int) -> Iterator[Flight]:
+    """Start the flight, yield once the load hovers at the goal; always stop the graph and close the recording."""
+    out.mkdir(parents=True, exist_ok=True)
+    scenario = out / "hover.yaml"
+    scenario.write_text(SCENARIO.format(name="fault_hover", ground=GROUND_Z_M, gx=GOAL_M[0], gy=GOAL_M[1],
+                                        gz=GOAL_M[2], tol=GOAL_TOLERANCE_M))
+    domain = domain_id()
+    env = child_env(domain)
+    run_dir = out / "run"
+    command = [sys.executable, "-m", "mavts_bringup.hil_cli", "--scenario", str(scenario), "--takeoff-height", "1.0",
+               "--step-timeout", "60", "--seed", str(seed), "--out", str(run_dir), "--no-plots", "--quiet"]
+    with open(out / "hil.log", "w", encoding="utf-8") as log:
+        process = subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+    try:
+        with client_node("faults_flight", domain) as (node, executor):
+            flight = Flight(process, run_dir, node, executor)
+            node.create_subscription(LoadState, f"{NAMESPACE}/load/state",
+                                     lambda m: flight.states.append((time.time(), m)), CONTROL_QOS)
+            flight.wait(flight.at_goal, HOVER_TIMEOUT_S, "the load to hover at the goal")
+            flight.spin(2.0)  # settled
+            flight.marks["hover_s"] = time.time()
+            yield flight
+    finally:
+        if process.poll() is None:
+            process.send_signal(signal.SIGINT)  # the orchestrator stops its graph, the recorder last
+        try:
+            process.wait(timeout=STOP_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait(timeout=STOP_TIMEOUT_S)
+
+
+def read_topics(path: Path, topics: tuple[str, ...], namespace: str = NAMESPACE) -> dict[str, list[tuple[float, Any]]]:
+    """(recorder receive time [s, epoch], message) per topic of a recorder MCAP."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    wanted = {f"{namespace}/{t}": t for t in topics}
+    rows: dict[str, list[tuple[float, Any]]] = {t: [] for t in topics}
+    with open(path, "rb") as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        for _schema, channel, message, decoded in reader.iter_decoded_messages(topics=list(wanted)):
+            rows[wanted[channel.topic]].append((message.log_time * 1e-9, decoded))
+    return rows
+
+
+def first_after(rows: list[tuple[float, Any]], after_s: float, predicate) -> float | None:
+    """Time of the first row at or after ``after_s`` whose message satisfies ``predicate``."""
+    return next((t for t, m in rows if t >= after_s and predicate(m)), None)
+
+
+def wait_for_client(flight: Flight, client, timeout_s: float = 20.0) -> None:
+    if not spin_until(flight.executor, client.service_is_ready, timeout_s):
+        raise RuntimeError(f"service {client.srv_name} not available")

@@ -1,0 +1,170 @@
+"""Node and link rows of the fault table.
+
+* offline: the vehicle-side failsafe descent (hold, descent on the vertical-velocity loop, landed, thrust off;
+  the thrust-fraction fallback without a velocity estimate) and the decision logic's reaction to a vehicle
+  marked offline;
+* in the node graph (``slow``, ``ros``): the rows themselves, each one HIL flight judged from its recording.
+"""
+from __future__ import annotations
+
+import itertools
+import json
+import math
+from contextlib import ExitStack
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mavts_bringup.faults.model import FaultContext
+from mavts_controller.decision import DecisionLimits, DecisionLogic, FlightMode
+from mavts_controller.state import LoadState
+from mavts_swarmlink.bus import BusConfig, open_bus
+from mavts_swarmlink.failsafe_descent import DescentConfig, DescentPhase, FailsafeDescent
+from mavts_swarmlink.frames import Setpoint
+from mavts_swarmlink.load_link import LinkConfig, LoadLink
+from mavts_swarmlink.protocol import (
+    FAILSAFE_ACCEL_LIMIT_M_S2,
+    FAILSAFE_DESCENT_RATE_M_S,
+    FAILSAFE_HOLD_S,
+    FAILSAFE_LANDED_S,
+    FAILSAFE_THRUST_FRACTION,
+    GRAVITY_M_S2,
+    SETPOINT_TIMEOUT_S,
+    NodeMode,
+)
+from mavts_swarmlink.vehicle_endpoint import VehicleConfig, VehicleEndpoint, vertical_fraction
+
+DT = 0.01
+TILT = (math.cos(0.1), math.sin(0.1), 0.0, 0.0)  # 0.2 rad roll: e3'Re3 = cos 0.2
+_channels = itertools.count()
+
+
+def armed_vehicle(stack: ExitStack, thrust_n: float = 18.0, seconds: float = 3.0) -> tuple[VehicleEndpoint, float]:
+    """A vehicle fed ``seconds`` of valid 100 Hz ticks at ``thrust_n`` with a 0.2 rad tilt; (it, now)."""
+    config = BusConfig(interface="virtual", channel=f"faults-hil-{next(_channels)}")
+    link = LoadLink(LinkConfig(vehicle_ids=(1,)), bus=stack.enter_context(open_bus(config)))
+    vehicle = VehicleEndpoint(VehicleConfig(1), bus=stack.enter_context(open_bus(config)))
+    now = 0.0
+    for step in range(int(round(seconds / DT))):
+        now = round(now + DT, 9)
+        link.send_tick([Setpoint(1, TILT, (0.0, 0.0, 0.0), thrust_n)], now)
+        vehicle.poll(now)
+        vehicle.estimate(0.0, now)
+        if step == 20:
+            link.send_command(True, 2, now)
+    assert vehicle.output(now).mode == NodeMode.ARMED
+    return vehicle, now
+
+
+def test_failsafe_holds_then_descends_on_the_hover_share_and_switches_off_landed() -> None:
+    with ExitStack() as stack:
+        vehicle, now = armed_vehicle(stack)
+        # The lifting part of the tilted thrust (CAN quantisation of the attitude aside) is the weight share.
+        assert vehicle.hover_share.thrust_n == pytest.approx(18.0 * math.cos(0.2), rel=1e-3)
+        hover = vehicle.hover_share.thrust_n
+        # A simulated vertical channel: z down, the vehicle's own thrust against its hover share.
+        v_z, t, phases = 0.0, now, {}
+        while t < now + 12.0:
+            t = round(t + DT, 9)
+            vehicle.estimate(v_z, t)
+            out = vehicle.output(t)
+            phases.setdefault(vehicle.failsafe_phase(t), t)
+            assert out.mode == NodeMode.FAILSAFE or t - now <= SETPOINT_TIMEOUT_S + DT
+            if out.mode == NodeMode.FAILSAFE:
+                assert out.setpoint.quaternion_wxyz[1:3] == (0.0, 0.0), "level in the failsafe"
+            landed = phases.get(DescentPhase.DESCENT) and t - phases[DescentPhase.DESCENT] > 3.0
+            lift = out.setpoint.thrust_n * vertical_fraction(out.setpoint.quaternion_wxyz)
+            v_z = 0.0 if landed else v_z + DT * GRAVITY_M_S2 * (1.0 - lift / hover)
+            if t < now + FAILSAFE_HOLD_S:
+                assert abs(v_z) < 1e-3, "hover share: no sink while holding"
+            if 2.5 < t - now - FAILSAFE_HOLD_S < 3.0:  # five time constants of the velocity loop
+                assert v_z == pytest.approx(FAILSAFE_DESCENT_RATE_M_S, abs=0.02)
+        assert phases[DescentPhase.HOLD] == pytest.approx(now + SETPOINT_TIMEOUT_S, abs=2 * DT)
+        assert phases[DescentPhase.DESCENT] - phases[DescentPhase.HOLD] == pytest.approx(FAILSAFE_HOLD_S, abs=2 * DT)
+        assert DescentPhase.LANDED in phases and vehicle.output(t).setpoint.thrust_n == 0.0
+
+
+def test_descent_thrust_is_bounded_and_falls_back_without_a_velocity_estimate() -> None:
+    descent = FailsafeDescent(DescentConfig())
+    descent.start(0.0)
+    hover = 17.5
+    assert descent.thrust_n(hover, 5.0, 0.1, 33.0) == pytest.approx(hover * (1 + FAILSAFE_ACCEL_LIMIT_M_S2 / GRAVITY_M_S2))
+    assert descent.thrust_n(hover, -5.0, 0.1, 33.0) == pytest.approx(hover * (1 - FAILSAFE_ACCEL_LIMIT_M_S2 / GRAVITY_M_S2))
+    with ExitStack() as stack:
+        vehicle, now = armed_vehicle(stack, thrust_n=12.0)
+        later = now + 0.5  # the estimate is older than its 0.1 s bound
+        assert vehicle.output(later).mode == NodeMode.FAILSAFE and vehicle.failsafe_phase(later) is None
+        assert vehicle.output(later).setpoint.thrust_n == pytest.approx(FAILSAFE_THRUST_FRACTION * 12.0)
+    for bad, message in (({"landed_speed_m_s": 0.6}, "below the descent rate"),
+                         ({"accel_limit_m_s2": 10.0}, "below g"), ({"hold_s": -1.0}, "hold_s")):
+        with pytest.raises(ValueError, match=message):
+            DescentConfig(**bad)
+    assert FAILSAFE_LANDED_S > 0.0
+
+
+def _state(z_m: float) -> LoadState:
+    return LoadState(position_m=np.array([0.0, 0.0, z_m]), rotation=np.eye(3), velocity_m_s=np.zeros(3),
+                     angular_velocity_rad_s=np.zeros(3))
+
+
+def test_decision_holds_then_lands_when_a_vehicle_goes_offline() -> None:
+    logic = DecisionLogic(limits=DecisionLimits(tilt_cos_band=(0.9, 1.0), takeoff_height_m=1.0, offline_hold_s=2.0))
+    logic.update_state(_state(0.0))
+    assert logic.request_mode(FlightMode.TAKEOFF).accepted
+    assert logic.set_goal([0.5, 0.0, -1.0], np.eye(3)).accepted
+    logic.update_state(_state(-1.0))
+    assert logic.mode == FlightMode.FLIGHT
+    assert logic.update_link(frozenset(), 10.0) is None
+    hold = logic.update_link(frozenset({2}), 10.0)
+    assert hold.accepted and "FLIGHT -> HOLD" in hold.reason and "[2]" in hold.reason
+    assert logic.mode == FlightMode.HOLD
+    assert list(logic.reference().position_m) == [0.0, 0.0, -1.0], "holds where the load is"
+    assert logic.update_link(frozenset({2}), 11.9) is None
+    refused = logic.request_mode(FlightMode.FLIGHT)
+    assert not refused.accepted and "offline" in refused.reason
+    land = logic.update_link(frozenset({2}), 12.0)
+    assert land.accepted and "HOLD -> LANDING" in land.reason and logic.mode == FlightMode.LANDING
+    assert logic.update_link(frozenset(), 13.0) is None and logic.mode == FlightMode.LANDING
+
+
+# ----------------------------------------------------------------------------- the rows in the node graph
+def _installed(env: dict[str, str]) -> None:
+    import os
+    for package, executable in (("mavts_plant", "plant"), ("mavts_controller", "controller"),
+                                ("mavts_controller", "decision"), ("mavts_swarmlink", "swarmlink_hil")):
+        if not any((Path(p) / "lib" / package / executable).is_file()
+                   for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p):
+            pytest.skip(f"{package}/{executable} is not installed (scripts/mavts setup)")
+
+
+def _activate(ros_env: dict[str, str], monkeypatch: pytest.MonkeyPatch) -> None:
+    _installed(ros_env)
+    for key in ("ROS_DOMAIN_ID", "AMENT_PREFIX_PATH", "ROS_AUTOMATIC_DISCOVERY_RANGE", "PYTHONPATH",
+                "LD_LIBRARY_PATH"):
+        if key in ros_env:
+            monkeypatch.setenv(key, ros_env[key])
+
+
+@pytest.mark.slow
+@pytest.mark.ros
+def test_controller_stops_failsafe_recovery_and_descent(ros_env: dict[str, str], tmp_path: Path,
+                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    pytest.importorskip("rclpy", reason="the harness is a ROS client (scripts/mavts test)")
+    from mavts_bringup.faults import hil_node
+    from mavts_swarmlink.protocol import RECOVERY_TICKS
+    _activate(ros_env, monkeypatch)
+    result = hil_node.run(FaultContext(out_dir=tmp_path, seed=1))
+    seen = json.loads((tmp_path / "observations.json").read_text())
+    assert result.passed, (result.detail, json.dumps(seen, indent=1)[:4000])
+    for freeze in seen["freezes"]:
+        assert max(freeze["vehicle_failsafe_after_s"].values()) <= hil_node.DETECTION_BOUND_S
+        assert freeze["link_stale_after_s"] <= hil_node.DETECTION_BOUND_S
+        if freeze["cont_s"] is not None:
+            assert freeze["valid_ticks_before_reengage"] >= RECOVERY_TICKS
+            assert freeze["reengaged_after_s"] <= hil_node.REENGAGE_BOUND_S
+            assert freeze["max_height_change_m"] <= hil_node.HOLD_BAND_M
+    descent = seen["descent"]
+    assert abs(descent["descent_rate_mean_m_s"] - FAILSAFE_DESCENT_RATE_M_S) <= hil_node.RATE_BAND_M_S
+    assert descent["touchdown_speed_m_s"] <= FAILSAFE_DESCENT_RATE_M_S + hil_node.RATE_BAND_M_S
+    assert descent["tilt_cos_min"] >= hil_node.TILT_COS_MIN and descent["commands_level"]
+    assert descent["motors_off_after_touchdown_s"] is not None
