@@ -168,3 +168,21 @@ def test_controller_stops_failsafe_recovery_and_descent(ros_env: dict[str, str],
     assert descent["touchdown_speed_m_s"] <= FAILSAFE_DESCENT_RATE_M_S + hil_node.RATE_BAND_M_S
     assert descent["tilt_cos_min"] >= hil_node.TILT_COS_MIN and descent["commands_level"]
     assert descent["motors_off_after_touchdown_s"] is not None
+
+
+@pytest.mark.slow
+@pytest.mark.ros
+def test_a_silent_vehicle_is_marked_offline_and_the_load_lands(ros_env: dict[str, str], tmp_path: Path,
+                                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    pytest.importorskip("rclpy", reason="the harness is a ROS client (scripts/mavts test)")
+    from mavts_bringup.faults import hil_link
+    _activate(ros_env, monkeypatch)
+    result = hil_link.run(FaultContext(out_dir=tmp_path, seed=1))
+    seen = json.loads((tmp_path / "observations.json").read_text())
+    assert result.passed, (result.detail, seen)
+    assert seen["offline_after_s"] <= hil_link.DETECTION_BOUND_S and seen["others_always_online"]
+    assert seen["event_after_s"] is not None
+    assert seen["hold_after_offline_s"] <= hil_link.REACTION_BOUND_S
+    assert abs(seen["landing_after_offline_s"] - hil_link.OFFLINE_HOLD_S) <= hil_link.LANDING_BAND_S
+    assert seen["landed_from_hold_m"] <= hil_link.LANDED_HORIZONTAL_M
+    assert seen["online_again_after_s"] <= hil_link.BACK_ONLINE_BOUND_S

@@ -5,12 +5,16 @@ the promises. The bounds quoted here are the constants the injections judge agai
 """
 from __future__ import annotations
 
-from mavts_bringup.faults import hil_node, hil_operator
+from mavts_bringup.faults import hil_link, hil_node, hil_operator
 from mavts_bringup.faults.model import FaultCase, FaultContext, FaultResult
 
 
 def _controller_stops(ctx: FaultContext) -> FaultResult:
     return hil_node.run(ctx)
+
+
+def _vehicle_silent(ctx: FaultContext) -> FaultResult:
+    return hil_link.run(ctx)
 
 
 def _operator(ctx: FaultContext) -> FaultResult:
@@ -32,6 +36,19 @@ CASES: tuple[FaultCase, ...] = (
                  "off once landed",
         test="test/test_faults_hil.py::test_controller_stops_failsafe_recovery_and_descent",
         run=_controller_stops, where="hil"),
+    FaultCase(
+        name=hil_link.NAME, category="link",
+        fault=f"vehicle {hil_link.SILENT_VEHICLE}'s telemetry and heartbeats stop (the simulated vehicle's CAN "
+              "transmitter silenced through the vehicle bridge's silent_vehicle_ids) in a hover",
+        detection=f"marked offline on swarmlink/link_health within {hil_link.DETECTION_BOUND_S:.2f} s (3 missed "
+                  "heartbeats + one poll + 50 ms); the other vehicles stay online",
+        reaction=f"decision/events reports it; reference HOLD where the load is within "
+                 f"{hil_link.REACTION_BOUND_S:g} s, LANDING there {hil_link.OFFLINE_HOLD_S:g} s later "
+                 f"(± {hil_link.LANDING_BAND_S:g} s); no TAKEOFF or FLIGHT while it is offline",
+        recovery=f"landed (IDLE) within {hil_link.LANDED_HORIZONTAL_M:g} m of the hold; the transmitter back, the "
+                 f"vehicle is online again within {hil_link.BACK_ONLINE_BOUND_S:.2f} s",
+        test="test/test_faults_hil.py::test_a_silent_vehicle_is_marked_offline_and_the_load_lands",
+        run=_vehicle_silent, where="hil"),
     FaultCase(
         name=hil_operator.NAME, category="operator",
         fault="goals that are NaN, inside an obstacle, outside the tilt band or workspace, not a rotation, in "

@@ -85,6 +85,8 @@ class VehicleBridgeNode(Node):
                 if silent != self._silent:
                     self.get_logger().warning(f"simulated failure: transmitters of vehicles {sorted(silent)} silent")
                 self._silent = silent
+            else:
+                return SetParametersResult(successful=False, reason=f"{parameter.name} is read only after start")
         return SetParametersResult(successful=True)
 
     def _on_load_state(self, message: LoadState) -> None:
