@@ -186,3 +186,21 @@ def test_a_silent_vehicle_is_marked_offline_and_the_load_lands(ros_env: dict[str
     assert abs(seen["landing_after_offline_s"] - hil_link.OFFLINE_HOLD_S) <= hil_link.LANDING_BAND_S
     assert seen["landed_from_hold_m"] <= hil_link.LANDED_HORIZONTAL_M
     assert seen["online_again_after_s"] <= hil_link.BACK_ONLINE_BOUND_S
+
+
+@pytest.mark.slow
+@pytest.mark.ros
+def test_a_restarted_controller_starts_from_the_measured_state(ros_env: dict[str, str], tmp_path: Path,
+                                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    pytest.importorskip("rclpy", reason="the harness is a ROS client (scripts/mavts test)")
+    from mavts_bringup.faults import hil_restart
+    _activate(ros_env, monkeypatch)
+    result = hil_restart.run(FaultContext(out_dir=tmp_path, seed=1))
+    seen = json.loads((tmp_path / "observations.json").read_text())
+    assert result.passed, (result.detail, seen)
+    assert seen["failsafe_after_s"] <= hil_restart.DETECTION_BOUND_S
+    assert seen["max_thrust_step_n"] <= hil_restart.THRUST_JUMP_BOUND_N
+    assert seen["motors_off_setpoints_after_restart"] == 0, "motors-off ticks with the load airborne"
+    assert seen["says_nominal_from_measured_state"]
+    assert seen["nominal_start_offset_m"] <= hil_restart.NOMINAL_START_BOUND_M
+    assert seen["min_height_m"] > 0.2 and seen["final_goal_error_m"] <= 0.15

@@ -17,3 +17,5 @@ uint32 mpc_failures          # failed or overrun solves since start
 float64 feedback_time_s      # wall time of the last feedback + allocation step [s]
 bool allocation_feasible     # the commanded wrench allocated inside U_T
 ConstraintMargin[] margins   # current constraint margins
+builtin_interfaces/Time nominal_initialised  # when the nominal was last started from the measured load state (Algorithm 1's initialisation: the first plan after start-up or after IDLE); zero before
+uint32 nominal_initialisations               # nominals started from the measured state since this process started

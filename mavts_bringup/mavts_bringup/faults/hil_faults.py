@@ -5,12 +5,16 @@ the promises. The bounds quoted here are the constants the injections judge agai
 """
 from __future__ import annotations
 
-from mavts_bringup.faults import hil_link, hil_node, hil_operator
+from mavts_bringup.faults import hil_link, hil_node, hil_operator, hil_restart
 from mavts_bringup.faults.model import FaultCase, FaultContext, FaultResult
 
 
 def _controller_stops(ctx: FaultContext) -> FaultResult:
     return hil_node.run(ctx)
+
+
+def _controller_restarted(ctx: FaultContext) -> FaultResult:
+    return hil_restart.run(ctx)
 
 
 def _vehicle_silent(ctx: FaultContext) -> FaultResult:
@@ -36,6 +40,19 @@ CASES: tuple[FaultCase, ...] = (
                  "off once landed",
         test="test/test_faults_hil.py::test_controller_stops_failsafe_recovery_and_descent",
         run=_controller_stops, where="hil"),
+    FaultCase(
+        name=hil_restart.NAME, category="node",
+        fault="the controller is killed (SIGKILL) in a hover and respawned at once",
+        detection=f"every vehicle FAILSAFE on the bus within {hil_node.DETECTION_BOUND_S:.2f} s; setpoints_stale "
+                  "on swarmlink/link_health",
+        reaction="the vehicles' failsafe (level, hover share, hold then descent) bridges the restart; no "
+                 f"vehicle's commanded thrust changes by more than {hil_restart.THRUST_JUMP_BOUND_N:.2f} N "
+                 "(T_m / 4) from one command to the next, the hand-back included",
+        recovery="the restarted controller starts its nominal from the measured state (first nominal within "
+                 f"{hil_restart.NOMINAL_START_BOUND_M:g} m of it) and says so in controller/status "
+                 "(nominal_initialised); the vehicles re-engage; the load is back at the goal",
+        test="test/test_faults_hil.py::test_a_restarted_controller_starts_from_the_measured_state",
+        run=_controller_restarted, where="hil"),
     FaultCase(
         name=hil_link.NAME, category="link",
         fault=f"vehicle {hil_link.SILENT_VEHICLE}'s telemetry and heartbeats stop (the simulated vehicle's CAN "

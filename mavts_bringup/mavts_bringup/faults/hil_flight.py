@@ -25,7 +25,7 @@ from mavts_controller.nodes.node_params import CONTROL_QOS
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
-from mavts_bringup.faults.hil_support import child_env, client_node, domain_id, spin_until
+from mavts_bringup.faults.hil_support import child_env, client_node, domain_id, executable, spin_until
 from mavts_msgs.msg import LoadState
 
 NAMESPACE = "/mavts"
@@ -106,15 +106,32 @@ class Flight:
         return p is not None and abs(p[2] - GROUND_Z_M) <= 0.05 and self.speed() < 0.05
 
 
+def respawning_prefix(out: Path, env: dict[str, str], package: str, name: str) -> Path:
+    """An ament-like prefix whose ``lib/<package>/<name>`` runs the installed one under :mod:`hil_respawn`."""
+    real = executable(package, name, env)
+    wrapper = out / "respawn_prefix" / "lib" / package / name
+    wrapper.parent.mkdir(parents=True, exist_ok=True)
+    wrapper.write_text(f"#!/bin/sh\nexec '{sys.executable}' -m mavts_bringup.faults.hil_respawn "
+                       f"'{out / (name + '_starts.jsonl')}' -- '{real}' \"$@\"\n")
+    wrapper.chmod(0o755)
+    return out / "respawn_prefix"
+
+
 @contextmanager
-def hil_flight(out: Path, seed: int) -> Iterator[Flight]:
-    """Start the flight, yield once the load hovers at the goal; always stop the graph and close the recording."""
+def hil_flight(out: Path, seed: int, respawn: tuple[str, str] | None = None) -> Iterator[Flight]:
+    """Start the flight, yield once the load hovers at the goal; always stop the graph and close the recording.
+
+    ``respawn`` = (package, executable): that node runs under :mod:`hil_respawn` (restarted when killed).
+    """
     out.mkdir(parents=True, exist_ok=True)
     scenario = out / "hover.yaml"
     scenario.write_text(SCENARIO.format(name="fault_hover", ground=GROUND_Z_M, gx=GOAL_M[0], gy=GOAL_M[1],
                                         gz=GOAL_M[2], tol=GOAL_TOLERANCE_M))
     domain = domain_id()
     env = child_env(domain)
+    if respawn is not None:
+        env["AMENT_PREFIX_PATH"] = os.pathsep.join([str(respawning_prefix(out, env, *respawn)),
+                                                   env.get("AMENT_PREFIX_PATH", "")])
     run_dir = out / "run"
     command = [sys.executable, "-m", "mavts_bringup.hil_cli", "--scenario", str(scenario), "--takeoff-height", "1.0",
                "--step-timeout", "60", "--seed", str(seed), "--out", str(run_dir), "--no-plots", "--quiet"]
@@ -140,7 +157,11 @@ def hil_flight(out: Path, seed: int) -> Iterator[Flight]:
 
 
 def read_topics(path: Path, topics: tuple[str, ...], namespace: str = NAMESPACE) -> dict[str, list[tuple[float, Any]]]:
-    """(recorder receive time [s, epoch], message) per topic of a recorder MCAP."""
+    """(publish time [s, epoch], message) per topic of a recorder MCAP, in publish order.
+
+    The publish time is the message's header stamp (the publisher's clock when it published), the receive
+    time for types without a header: a recorder that falls behind on a loaded machine does not shift it.
+    """
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
@@ -149,7 +170,9 @@ def read_topics(path: Path, topics: tuple[str, ...], namespace: str = NAMESPACE)
     with open(path, "rb") as stream:
         reader = make_reader(stream, decoder_factories=[DecoderFactory()])
         for _schema, channel, message, decoded in reader.iter_decoded_messages(topics=list(wanted)):
-            rows[wanted[channel.topic]].append((message.log_time * 1e-9, decoded))
+            rows[wanted[channel.topic]].append((message.publish_time * 1e-9, decoded))
+    for values in rows.values():
+        values.sort(key=lambda row: row[0])
     return rows
 
 

@@ -15,7 +15,9 @@ publishes ``controller/nominal`` (mavts_msgs/NominalTrajectory, per plan) and
 
 Modes: IDLE sends motors-off setpoints (level, zero thrust) and forgets the
 nominal; any other mode flies the reference (the next flight starts again
-from ζ̄ = ζ, Algorithm 1's initialisation). A reference the NMPC refuses (not
+from ζ̄ = ζ, Algorithm 1's initialisation, which ``controller/status.nominal_initialised``
+and the log report). Started with the load airborne (a restart in flight) it sends
+nothing until its first plan, so the vehicles stay in their failsafe meanwhile. A reference the NMPC refuses (not
 admissible) is reported and the last valid one stays in force. Without a
 fresh load state no setpoints are sent, so the vehicles enter their own
 failsafe (mavts_swarmlink.vehicle_endpoint).
@@ -126,6 +128,9 @@ class ControllerNode(Node):
         self._reference: LoadReference | None = None       # last one the NMPC accepted
         self._pending: LoadReference | None = None         # newest one asked for
         self._needs_reset = True
+        self._reset_sample_s: float | None = None  # t_k of the request that restarts the nominal from ζ
+        self._initialised = (0.0, 0)                 # (wall time [s], count) of nominals started from ζ
+        self._seen_idle = False                      # a reference in IDLE came: flights start on the ground
         self._next_sample_s = 0.0
         self._tick = 0
         self._nominal_to_publish: tuple[float, object] | None = None  # (t_k [s], NominalPlan) adopted, not yet published
@@ -176,6 +181,7 @@ class ControllerNode(Node):
             self.get_logger().warning(f"reference dropped, the last valid one stays: {error}")
             return
         if mode == FlightMode.IDLE:
+            self._seen_idle = True
             if self._mode != FlightMode.IDLE:
                 self.get_logger().info("IDLE: motors off, nominal forgotten")
             self._mode, self._reference, self._pending, self._needs_reset = mode, None, None, True
@@ -200,19 +206,26 @@ class ControllerNode(Node):
             self._fallback, self._fallback_reason = "hold", "no fresh load/state: no setpoints (vehicle failsafe)"
             return
         if self._mode == FlightMode.IDLE:
-            self._publish(idle_commands(self._n, self._state.rotation))
+            if self._seen_idle:  # no reference yet (a restart may be in flight): no motors-off either
+                self._publish(idle_commands(self._n, self._state.rotation))
             return
         if self._pending is not None and now >= self._next_sample_s - 1e-9:
             submitted = self._worker.submit(MpcRequest(self._state, self._pending, now, reset=self._needs_reset))
+            if submitted and self._needs_reset:
+                self._reset_sample_s = now
             if submitted:
                 self._needs_reset = False
             self._next_sample_s = (self._next_sample_s if self._next_sample_s > 0 else now) + self._controller.sample_s
             while self._next_sample_s <= now:  # keep the grid: no burst after a stall
                 self._next_sample_s += self._controller.sample_s
         if self._controller.plan is None:
-            # The first plan is on its way (a flight starts from the ground, in IDLE):
-            # keep the vehicles fed with motors-off setpoints rather than silence.
-            self._publish(idle_commands(self._n, self._state.rotation))
+            # The first plan is on its way. A flight this process saw start from IDLE is on the
+            # ground: keep the vehicles fed with motors-off setpoints rather than silence. A process
+            # (re)started with the load airborne sends nothing: the vehicles keep their failsafe.
+            if self._seen_idle:
+                self._publish(idle_commands(self._n, self._state.rotation))
+            else:
+                self._fallback, self._fallback_reason = "hold", "started in flight: no setpoints until the first plan"
             return
         started = time.perf_counter()
         try:
@@ -241,6 +254,10 @@ class ControllerNode(Node):
             if self._mode == FlightMode.IDLE:
                 continue  # a plan solved before IDLE arrived
             self._controller.adopt_plan(result.plan, result.reference)
+            if result.t_s == self._reset_sample_s:
+                self._initialised = (time.time(), self._initialised[1] + 1)
+                self.get_logger().info(f"nominal started from the measured state (Algorithm 1), t_k = "
+                                       f"{result.t_s:.2f} s: p0 = {np.round(result.plan.states[0][:3], 3).tolist()} m")
             self._reference = result.reference
             solution = result.plan.solution
             if not solution.success:
@@ -270,6 +287,8 @@ class ControllerNode(Node):
         message = status_to_msg(self.get_clock().now().to_msg(), self._mode, self._diagnostics, self._fallback,
                                 self._fallback_reason, self._solves, self._failures + self._worker.overruns,
                                 self._feedback_time_s)
+        message.nominal_initialised = seconds_to_time(self._initialised[0])
+        message.nominal_initialisations = self._initialised[1]
         self._status_pub.publish(message)
 
     def destroy_node(self) -> None:

@@ -1,0 +1,135 @@
+"""The controller is killed in a hover and restarted (respawned) at once.
+
+The controller runs under :mod:`mavts_bringup.faults.hil_respawn` (as a node with ``respawn=True``); the
+harness SIGKILLs the running instance. Judged from the recording: the vehicles' failsafe bridges the gap
+(``vehicles/telemetry``); the restarted controller says it started its nominal from the measured state
+(``controller/status.nominal_initialised``, and the first ``controller/nominal`` begins at the measured
+``load/state``); the commanded thrust of every vehicle (``plant/vehicle_commands``, what the flight
+controllers track) changes by no more than a stated bound from one tick to the next, the hand-back included;
+the load is back at the goal afterwards.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import time
+from pathlib import Path
+
+from mavts_swarmlink.protocol import DEFAULT_MAX_THRUST_N
+
+from mavts_bringup.faults.hil_flight import GOAL_M, GROUND_Z_M, first_after, hil_flight, read_topics
+from mavts_bringup.faults.hil_node import DETECTION_BOUND_S, FAILSAFE_BIT
+from mavts_bringup.faults.model import FaultContext, FaultResult
+
+NAME = "node_controller_restarted"
+THRUST_JUMP_BOUND_N = 0.25 * DEFAULT_MAX_THRUST_N
+"""Largest change of one vehicle's commanded thrust between consecutive commands [N] (a quarter of T_m)."""
+NOMINAL_START_BOUND_M = 0.05
+"""The restarted controller's first nominal starts this close to the measured position [m]."""
+RESTART_TIMEOUT_S = 60.0
+NOMINAL_LOG_LINE = "nominal started from the measured state"
+BACK_AT_GOAL_TIMEOUT_S = 60.0
+TOPICS = ("plant/vehicle_commands", "controller/status", "controller/nominal", "load/state", "vehicles/telemetry",
+          "controller/setpoints")
+
+
+def _starts(path: Path) -> list[dict]:
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
+
+
+def _stamp(t) -> float:
+    return t.sec + t.nanosec * 1e-9
+
+
+def _analyse(rows: dict, kill_s: float, restart_s: float | None) -> dict:
+    commands, status, nominal, states = rows["plant/vehicle_commands"], rows["controller/status"], \
+        rows["controller/nominal"], rows["load/state"]
+    out: dict = {"kill_s": kill_s, "restart_s": restart_s}
+    failsafe = first_after(rows["vehicles/telemetry"], kill_s,
+                           lambda m: bool(m.vehicles) and all(v.status & FAILSAFE_BIT for v in m.vehicles))
+    out["failsafe_after_s"] = None if failsafe is None else failsafe - kill_s
+    first_setpoint = first_after(rows["controller/setpoints"], kill_s + 0.1, lambda m: True)
+    out["setpoints_again_after_s"] = None if first_setpoint is None else first_setpoint - kill_s
+    resumed = next((t for t, m in commands if t >= kill_s + 0.1 and m.tick), None)
+    out["reengaged_after_s"] = None if resumed is None else resumed - kill_s
+    window = [m for t, m in commands if kill_s - 1.0 <= t <= (resumed or kill_s) + 5.0]
+    jumps = [max(abs(b.thrust_n - a.thrust_n) for a, b in zip(m0.setpoints, m1.setpoints))
+             for m0, m1 in zip(window, window[1:]) if len(m0.setpoints) == len(m1.setpoints)]
+    out["max_thrust_step_n"] = max(jumps) if jumps else None
+    out["motors_off_setpoints_after_restart"] = sum(
+        1 for t, m in rows["controller/setpoints"] if restart_s is not None and t >= restart_s
+        and t <= (resumed or restart_s) + 1.0 and all(s.thrust_n == 0.0 for s in m.setpoints))
+    out["min_height_m"] = min((GROUND_Z_M - m.pose.position.z for t, m in states if t >= kill_s), default=None)
+    if restart_s is not None:
+        says = next((m for t, m in status if t >= restart_s and m.nominal_initialisations >= 1
+                     and _stamp(m.nominal_initialised) >= restart_s), None)
+        out["says_nominal_from_measured_state"] = says is not None
+        first_nominal = next((m for t, m in nominal if t >= restart_s), None)
+        if first_nominal is not None and first_nominal.poses:
+            t_k = _stamp(first_nominal.header.stamp)
+            measured = min(states, key=lambda row: abs(_stamp(row[1].header.stamp) - t_k))[1].pose.position
+            start = first_nominal.poses[0].position
+            out["nominal_start_offset_m"] = math.dist((start.x, start.y, start.z), (measured.x, measured.y, measured.z))
+    end = [m.pose.position for t, m in states][-1:] or None
+    out["final_goal_error_m"] = None if not end else math.dist((end[0].x, end[0].y, end[0].z), GOAL_M)
+    return out
+
+
+def _judge(d: dict) -> list[str]:
+    failures = []
+    if d["restart_s"] is None:
+        failures.append("the controller was not restarted")
+    if d["failsafe_after_s"] is None or d["failsafe_after_s"] > DETECTION_BOUND_S:
+        failures.append(f"vehicles FAILSAFE after {d['failsafe_after_s']} s")
+    if d["max_thrust_step_n"] is None or d["max_thrust_step_n"] > THRUST_JUMP_BOUND_N:
+        failures.append(f"commanded thrust jumped {d['max_thrust_step_n']} N (bound {THRUST_JUMP_BOUND_N:.2f} N)")
+    if not d.get("says_nominal_from_measured_state"):
+        failures.append("the restarted controller did not say it started from the measured state")
+    if d.get("nominal_start_offset_m") is None or d["nominal_start_offset_m"] > NOMINAL_START_BOUND_M:
+        failures.append(f"first nominal {d.get('nominal_start_offset_m')} m from the measured state")
+    if d["motors_off_setpoints_after_restart"]:
+        failures.append(f"the restarted controller sent {d['motors_off_setpoints_after_restart']} motors-off ticks "
+                        "with the load airborne")
+    if d["reengaged_after_s"] is None:
+        failures.append("the vehicles never took the restarted controller back")
+    return failures
+
+
+def run(ctx: FaultContext) -> FaultResult:
+    starts_file = ctx.out_dir / "controller_starts.jsonl"
+    with hil_flight(ctx.out_dir, ctx.seed, respawn=("mavts_controller", "controller")) as flight:
+        first = _starts(starts_file)[-1]
+        kill_s = time.time()
+        os.kill(first["pid"], signal.SIGKILL)
+        flight.wait(lambda: len(_starts(starts_file)) >= 2, RESTART_TIMEOUT_S, "the controller to be restarted")
+        restart_s = _starts(starts_file)[-1]["started_s"]
+        log = flight.out / "logs" / "controller.log"
+        flight.wait(lambda: log.read_text(errors="replace").count(NOMINAL_LOG_LINE) >= 2, RESTART_TIMEOUT_S,
+                    "the restarted controller's first nominal")
+        try:
+            flight.wait(flight.at_goal, BACK_AT_GOAL_TIMEOUT_S, "the load back at the goal")
+        except RuntimeError:
+            pass  # judged from the recording
+        flight.spin(2.0)
+    d = _analyse(read_topics(flight.out / "recording.mcap", TOPICS), kill_s, restart_s)
+    failures = _judge(d)
+    back = d["final_goal_error_m"] is not None and d["final_goal_error_m"] <= 0.15
+    if not back:
+        failures.append(f"not back at the goal ({d['final_goal_error_m']} m)")
+    d.update(failures=failures, bounds={"thrust_step_n": THRUST_JUMP_BOUND_N, "nominal_start_m": NOMINAL_START_BOUND_M,
+                                        "detection_s": DETECTION_BOUND_S})
+    (ctx.out_dir / "observations.json").write_text(json.dumps(d, indent=2) + "\n")
+    fmt = (lambda v: "-" if v is None else f"{v:.3f}")
+    detail = (f"failsafe {fmt(d['failsafe_after_s'])} s after the kill; restarted after "
+              f"{fmt(None if d['restart_s'] is None else d['restart_s'] - kill_s)} s, setpoints again after "
+              f"{fmt(d['setpoints_again_after_s'])} s, re-engaged after {fmt(d['reengaged_after_s'])} s; largest "
+              f"thrust step {fmt(d['max_thrust_step_n'])} N; nominal from the measured state "
+              f"({fmt(d.get('nominal_start_offset_m'))} m), said so: {d.get('says_nominal_from_measured_state')}; "
+              f"lowest {fmt(d['min_height_m'])} m above ground; back at the goal ({fmt(d['final_goal_error_m'])} m)")
+    if failures:
+        detail = "; ".join(failures) + " | " + detail
+    return FaultResult(name=NAME, category="node", injected=True, detected=d["failsafe_after_s"] is not None,
+                       detection_time_s=d["failsafe_after_s"], behaviour_held=not failures,
+                       recovered=back and d["reengaged_after_s"] is not None, seed=ctx.seed, detail=detail)
