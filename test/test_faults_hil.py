@@ -29,6 +29,8 @@ from mavts_swarmlink.protocol import (
     FAILSAFE_LANDED_S,
     FAILSAFE_THRUST_FRACTION,
     GRAVITY_M_S2,
+    RECOVERY_TICKS,
+    REENGAGE_RAMP_S,
     SETPOINT_TIMEOUT_S,
     NodeMode,
 )
@@ -102,6 +104,31 @@ def test_descent_thrust_is_bounded_and_falls_back_without_a_velocity_estimate() 
     assert FAILSAFE_LANDED_S > 0.0
 
 
+def test_leaving_the_failsafe_ramps_the_thrust_to_the_controllers() -> None:
+    config = BusConfig(interface="virtual", channel=f"faults-hil-{next(_channels)}")
+    with ExitStack() as stack:
+        link = LoadLink(LinkConfig(vehicle_ids=(1,)), bus=stack.enter_context(open_bus(config)))
+        vehicle = VehicleEndpoint(VehicleConfig(1), bus=stack.enter_context(open_bus(config)))
+        now, thrusts, modes = 0.0, [], []
+        for step in range(400):  # 1.5 s armed at 18 N, 0.5 s silent, then 30 N
+            now = round(now + DT, 9)
+            if not 150 <= step < 200:
+                link.send_tick([Setpoint(1, TILT, (0.0, 0.0, 0.0), 18.0 if step < 150 else 30.0)], now)
+            if step == 20:
+                link.send_command(True, 2, now)
+            vehicle.poll(now)
+            vehicle.estimate(0.0, now)
+            out = vehicle.output(now)
+            thrusts.append(out.setpoint.thrust_n if out.setpoint is not None else 0.0)
+            modes.append(out.mode)
+        back = next(i for i in range(200, 400) if modes[i] == NodeMode.ARMED)
+        assert back - 200 == RECOVERY_TICKS - 1, "re-engaged on the tenth valid tick"
+        steps = [abs(b - a) for a, b in zip(thrusts[back - 1:], thrusts[back:])]
+        ramp_ticks = REENGAGE_RAMP_S / DT
+        assert max(steps) <= (30.0 - thrusts[back - 1]) / ramp_ticks + 1e-6
+        assert thrusts[back + int(ramp_ticks) + 1] == pytest.approx(30.0, abs=0.01)
+
+
 def _state(z_m: float) -> LoadState:
     return LoadState(position_m=np.array([0.0, 0.0, z_m]), rotation=np.eye(3), velocity_m_s=np.zeros(3),
                      angular_velocity_rad_s=np.zeros(3))
@@ -151,7 +178,6 @@ def test_controller_stops_failsafe_recovery_and_descent(ros_env: dict[str, str],
                                                         monkeypatch: pytest.MonkeyPatch) -> None:
     pytest.importorskip("rclpy", reason="the harness is a ROS client (scripts/mavts test)")
     from mavts_bringup.faults import hil_node
-    from mavts_swarmlink.protocol import RECOVERY_TICKS
     _activate(ros_env, monkeypatch)
     result = hil_node.run(FaultContext(out_dir=tmp_path, seed=1))
     seen = json.loads((tmp_path / "observations.json").read_text())
@@ -200,7 +226,24 @@ def test_a_restarted_controller_starts_from_the_measured_state(ros_env: dict[str
     assert result.passed, (result.detail, seen)
     assert seen["failsafe_after_s"] <= hil_restart.DETECTION_BOUND_S
     assert seen["max_thrust_step_n"] <= hil_restart.THRUST_JUMP_BOUND_N
-    assert seen["motors_off_setpoints_after_restart"] == 0, "motors-off ticks with the load airborne"
+    assert seen["motors_off_tracked_airborne"] == 0, "motors off with the load airborne"
+    assert seen["motors_off_setpoints_after_restart"] < RECOVERY_TICKS
     assert seen["says_nominal_from_measured_state"]
     assert seen["nominal_start_offset_m"] <= hil_restart.NOMINAL_START_BOUND_M
     assert seen["min_height_m"] > 0.2 and seen["final_goal_error_m"] <= 0.15
+    assert seen["tilt_cos_min"] >= hil_restart.TILT_COS_MIN
+
+
+def test_the_vertical_velocity_of_a_joint_includes_the_load_rotation() -> None:
+    from mavts_swarmlink.failsafe_descent import attachment_vertical_velocity
+    level = (1.0, 0.0, 0.0, 0.0)
+    assert attachment_vertical_velocity(level, (0.0, 0.0, 0.5), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                                        (0.4, 0.0, 0.0)) == pytest.approx(0.5)
+    # Rolling about +y at 0.1 rad/s moves the joint at +x along -z ({E}: z down): (ω × r)_z = -ω_y r_x.
+    assert attachment_vertical_velocity(level, (0.0, 0.0, 0.0), (0.0, 0.1, 0.0), (0.0, 0.0, 0.0),
+                                        (0.4, 0.0, 0.0)) == pytest.approx(-0.04)
+    yawed = (math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4))  # 90 deg about z: body x -> world y
+    assert attachment_vertical_velocity(yawed, (0.0, 0.0, 0.0), (0.1, 0.0, 0.0), (0.0, 0.0, 0.0),
+                                        (0.4, 0.0, 0.0)) == pytest.approx(0.0, abs=1e-12)
+    assert attachment_vertical_velocity(yawed, (0.0, 0.0, 0.0), (0.0, 0.1, 0.0), (0.0, 0.0, 0.0),
+                                        (0.4, 0.0, 0.0)) == pytest.approx(-0.04)

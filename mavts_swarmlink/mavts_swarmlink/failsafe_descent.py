@@ -113,3 +113,34 @@ class FailsafeDescent:
         v_ref = c.descent_rate_m_s if self.phase == DescentPhase.DESCENT else 0.0
         accel = min(c.accel_limit_m_s2, max(-c.accel_limit_m_s2, c.velocity_gain_1_s * (v_ref - vertical_velocity_m_s)))
         return min(max_thrust_n, max(0.0, hover_n * (1.0 - accel / c.gravity_m_s2)))
+
+
+def _rotate(q_wxyz: tuple[float, float, float, float], v: tuple[float, float, float]) -> tuple[float, float, float]:
+    """R(q) v for a unit quaternion (w, x, y, z)."""
+    w, x, y, z = q_wxyz
+    vx, vy, vz = v
+    # v + 2 w (u × v) + 2 u × (u × v), u = (x, y, z)
+    cx, cy, cz = y * vz - z * vy, z * vx - x * vz, x * vy - y * vx
+    return (vx + 2.0 * (w * cx + y * cz - z * cy), vy + 2.0 * (w * cy + z * cx - x * cz),
+            vz + 2.0 * (w * cz + x * cy - y * cx))
+
+
+def attachment_vertical_velocity(load_q_wxyz: tuple[float, float, float, float],
+                                 com_velocity_m_s: tuple[float, float, float],
+                                 angular_velocity_rad_s: tuple[float, float, float],
+                                 com_to_load_m: tuple[float, float, float],
+                                 attachment_m: tuple[float, float, float]) -> float:
+    """Vertical velocity [m/s; {E}, z down] of a point of the rigid load, as that vehicle's EKF would have it.
+
+    Parameters
+    ----------
+    load_q_wxyz : load attitude R0 ({F_l} -> {E}).
+    com_velocity_m_s : v0, velocity of the system COM [m/s; {E}].
+    angular_velocity_rad_s : ω0 [rad/s; {F_l}].
+    com_to_load_m : load COM minus system COM [m; {E}].
+    attachment_m : the joint (the vehicle's COM) from the load COM [m; {F_l}].
+    """
+    omega = _rotate(load_q_wxyz, angular_velocity_rad_s)
+    arm = _rotate(load_q_wxyz, attachment_m)
+    r = tuple(a + b for a, b in zip(arm, com_to_load_m))
+    return com_velocity_m_s[2] + omega[0] * r[1] - omega[1] * r[0]

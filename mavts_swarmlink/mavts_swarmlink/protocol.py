@@ -310,6 +310,8 @@ HOVER_SHARE_TIME_CONSTANT_S = 1.0
 FAILSAFE_LANDED_SPEED_M_S = 0.1
 FAILSAFE_LANDED_S = 1.0
 """Descending and slower than FAILSAFE_LANDED_SPEED_M_S for this long: landed, thrust off [s]."""
+REENGAGE_RAMP_S = 0.3
+"""Leaving FAILSAFE, the thrust goes from the failsafe's to the controller's linearly over this time [s]."""
 VERTICAL_VELOCITY_MAX_AGE_S = 0.1
 """An older vertical-velocity estimate is not used: the failsafe falls back to the thrust fraction [s]."""
 

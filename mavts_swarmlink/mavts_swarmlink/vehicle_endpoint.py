@@ -17,7 +17,7 @@ State machine (heartbeat MODE)::
 
     DISARMED --COMMAND arm--> ARMED (if N consecutive valid ticks, else FAILSAFE)
     ARMED --no valid setpoint for setpoint_timeout_s--> FAILSAFE
-    FAILSAFE --recovery_ticks consecutive valid ticks--> ARMED
+    FAILSAFE --recovery_ticks consecutive valid ticks--> ARMED (thrust ramped over reengage_ramp_s)
     any --ESTOP--> ESTOPPED --COMMAND disarm--> DISARMED
     ARMED/FAILSAFE --COMMAND disarm--> DISARMED
 """
@@ -54,6 +54,7 @@ from mavts_swarmlink.protocol import (
     MAX_SETPOINT_AGE_S,
     OFFLINE_TIMEOUT_S,
     RECOVERY_TICKS,
+    REENGAGE_RAMP_S,
     RESYNC_TIMEOUT_S,
     SETPOINT_TIMEOUT_S,
     TELEMETRY_PARTS,
@@ -93,13 +94,15 @@ class VehicleConfig:
     descent: DescentConfig = DescentConfig()
     """The controlled failsafe descent (with a vertical-velocity estimate)."""
     vertical_velocity_max_age_s: float = VERTICAL_VELOCITY_MAX_AGE_S
+    reengage_ramp_s: float = REENGAGE_RAMP_S
+    """Leaving FAILSAFE: thrust ramps from the failsafe's to the setpoint's over this time [s]."""
 
     def __post_init__(self) -> None:
         check_vehicle_id(self.vehicle_id)
         check_max_thrust(self.max_thrust_n)
         for name in ("setpoint_timeout_s", "max_setpoint_age_s", "heartbeat_period_s", "telemetry_period_s",
                      "load_offline_timeout_s", "resync_timeout_s",
-                     "vertical_velocity_max_age_s"):
+                     "vertical_velocity_max_age_s", "reengage_ramp_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name} = {value!r} must be a positive finite time [s]")
@@ -200,6 +203,7 @@ class VehicleEndpoint(EndpointBase):
         self.descent = FailsafeDescent(config.descent)
         self.vertical_velocity_m_s: float | None = None
         self.vertical_velocity_time_s: float | None = None
+        self._ramp: tuple[float, float] | None = None  # (start [s], failsafe thrust [N]) of a re-engagement
 
     # ----------------------------------------------------------------- receive
     def handle(self, message: can.Message, now_s: float) -> Reason:
@@ -296,6 +300,7 @@ class VehicleEndpoint(EndpointBase):
         if self._collected is not None:
             self._collected.append(setpoint)
         if self.mode == NodeMode.FAILSAFE and self.valid_streak >= self.config.recovery_ticks:
+            self._ramp = (now_s, self.failsafe_setpoint(now_s).thrust_n)
             self.mode = NodeMode.ARMED
 
     def _estop(self, code: int) -> None:
@@ -332,10 +337,22 @@ class VehicleEndpoint(EndpointBase):
         """The setpoint the flight controller must track at ``now_s`` (after :meth:`update`)."""
         mode = self.update(now_s)
         if mode == NodeMode.ARMED:
-            return VehicleOutput(mode, self.last_setpoint, self.last_setpoint_tick)
+            return VehicleOutput(mode, self._ramped(self.last_setpoint, now_s), self.last_setpoint_tick)
         if mode == NodeMode.FAILSAFE:
             return VehicleOutput(mode, self.failsafe_setpoint(now_s), None)
         return VehicleOutput(mode, None, None)
+
+    def _ramped(self, setpoint: Setpoint | None, now_s: float) -> Setpoint | None:
+        """The setpoint with its thrust blended from the failsafe's while the re-engagement ramp runs."""
+        if self._ramp is None or setpoint is None:
+            return setpoint
+        start_s, from_n = self._ramp
+        share = (now_s - start_s) / self.config.reengage_ramp_s
+        if share >= 1.0:
+            self._ramp = None
+            return setpoint
+        thrust = from_n + max(0.0, share) * (setpoint.thrust_n - from_n)
+        return Setpoint(setpoint.vehicle_id, setpoint.quaternion_wxyz, setpoint.body_rate_rad_s, thrust)
 
     def estimate(self, vertical_velocity_m_s: float, now_s: float) -> None:
         """The flight controller's vertical velocity [m/s; {E}, z down] at ``now_s`` (its EKF's)."""

@@ -20,7 +20,7 @@ from pathlib import Path
 from mavts_swarmlink.protocol import DEFAULT_MAX_THRUST_N
 
 from mavts_bringup.faults.hil_flight import GOAL_M, GROUND_Z_M, first_after, hil_flight, read_topics
-from mavts_bringup.faults.hil_node import DETECTION_BOUND_S, FAILSAFE_BIT
+from mavts_bringup.faults.hil_node import DETECTION_BOUND_S, FAILSAFE_BIT, TILT_COS_MIN
 from mavts_bringup.faults.model import FaultContext, FaultResult
 
 NAME = "node_controller_restarted"
@@ -28,6 +28,8 @@ THRUST_JUMP_BOUND_N = 0.25 * DEFAULT_MAX_THRUST_N
 """Largest change of one vehicle's commanded thrust between consecutive commands [N] (a quarter of T_m)."""
 NOMINAL_START_BOUND_M = 0.05
 """The restarted controller's first nominal starts this close to the measured position [m]."""
+AIRBORNE_M = 0.05
+"""Higher than this above the ground the load is airborne [m]."""
 RESTART_TIMEOUT_S = 60.0
 NOMINAL_LOG_LINE = "nominal started from the measured state"
 BACK_AT_GOAL_TIMEOUT_S = 60.0
@@ -58,9 +60,17 @@ def _analyse(rows: dict, kill_s: float, restart_s: float | None) -> dict:
     jumps = [max(abs(b.thrust_n - a.thrust_n) for a, b in zip(m0.setpoints, m1.setpoints))
              for m0, m1 in zip(window, window[1:]) if len(m0.setpoints) == len(m1.setpoints)]
     out["max_thrust_step_n"] = max(jumps) if jumps else None
+    # Motors-off ticks of the restarted controller (before its first reference it counts as IDLE): harmless
+    # while fewer than RECOVERY_TICKS in a row; what matters is that no flight controller tracks them airborne.
     out["motors_off_setpoints_after_restart"] = sum(
         1 for t, m in rows["controller/setpoints"] if restart_s is not None and t >= restart_s
         and t <= (resumed or restart_s) + 1.0 and all(s.thrust_n == 0.0 for s in m.setpoints))
+    heights = [(t, GROUND_Z_M - m.pose.position.z) for t, m in states if t >= kill_s]
+    out["motors_off_tracked_airborne"] = sum(
+        1 for t, m in commands if t >= kill_s and all(s.thrust_n == 0.0 for s in m.setpoints)
+        and next((h for ts, h in heights if ts >= t), 0.0) > AIRBORNE_M)
+    out["tilt_cos_min"] = min((1.0 - 2.0 * (m.pose.orientation.x ** 2 + m.pose.orientation.y ** 2)
+                               for t, m in states if kill_s <= t <= (resumed or kill_s) + 5.0), default=None)
     out["min_height_m"] = min((GROUND_Z_M - m.pose.position.z for t, m in states if t >= kill_s), default=None)
     if restart_s is not None:
         says = next((m for t, m in status if t >= restart_s and m.nominal_initialisations >= 1
@@ -89,8 +99,10 @@ def _judge(d: dict) -> list[str]:
         failures.append("the restarted controller did not say it started from the measured state")
     if d.get("nominal_start_offset_m") is None or d["nominal_start_offset_m"] > NOMINAL_START_BOUND_M:
         failures.append(f"first nominal {d.get('nominal_start_offset_m')} m from the measured state")
-    if d["motors_off_setpoints_after_restart"]:
-        failures.append(f"the restarted controller sent {d['motors_off_setpoints_after_restart']} motors-off ticks "
+    if d["tilt_cos_min"] is None or d["tilt_cos_min"] < TILT_COS_MIN:
+        failures.append(f"tilt e3'R0e3 down to {d['tilt_cos_min']} (band from {TILT_COS_MIN})")
+    if d["motors_off_tracked_airborne"]:
+        failures.append(f"the flight controllers tracked {d['motors_off_tracked_airborne']} motors-off commands "
                         "with the load airborne")
     if d["reengaged_after_s"] is None:
         failures.append("the vehicles never took the restarted controller back")
@@ -127,7 +139,7 @@ def run(ctx: FaultContext) -> FaultResult:
               f"{fmt(d['setpoints_again_after_s'])} s, re-engaged after {fmt(d['reengaged_after_s'])} s; largest "
               f"thrust step {fmt(d['max_thrust_step_n'])} N; nominal from the measured state "
               f"({fmt(d.get('nominal_start_offset_m'))} m), said so: {d.get('says_nominal_from_measured_state')}; "
-              f"lowest {fmt(d['min_height_m'])} m above ground; back at the goal ({fmt(d['final_goal_error_m'])} m)")
+              f"lowest {fmt(d['min_height_m'])} m above ground, tilt e3'R0e3 >= {fmt(d['tilt_cos_min'])}; back at the goal ({fmt(d['final_goal_error_m'])} m)")
     if failures:
         detail = "; ".join(failures) + " | " + detail
     return FaultResult(name=NAME, category="node", injected=True, detected=d["failsafe_after_s"] is not None,

@@ -16,8 +16,9 @@ publishes ``controller/nominal`` (mavts_msgs/NominalTrajectory, per plan) and
 Modes: IDLE sends motors-off setpoints (level, zero thrust) and forgets the
 nominal; any other mode flies the reference (the next flight starts again
 from ζ̄ = ζ, Algorithm 1's initialisation, which ``controller/status.nominal_initialised``
-and the log report). Started with the load airborne (a restart in flight) it sends
-nothing until its first plan, so the vehicles stay in their failsafe meanwhile. A reference the NMPC refuses (not
+and the log report). Before its first reference it counts as IDLE. A flight whose
+take-off it did not see from IDLE (a restart in flight) gets no setpoints until its
+first plan, so the vehicles stay in their failsafe meanwhile rather than take motors-off. A reference the NMPC refuses (not
 admissible) is reported and the last valid one stays in force. Without a
 fresh load state no setpoints are sent, so the vehicles enter their own
 failsafe (mavts_swarmlink.vehicle_endpoint).
@@ -128,7 +129,7 @@ class ControllerNode(Node):
         self._reference: LoadReference | None = None       # last one the NMPC accepted
         self._pending: LoadReference | None = None         # newest one asked for
         self._needs_reset = True
-        self._reset_sample_s: float | None = None  # t_k of the request that restarts the nominal from ζ
+        self._restarting = False                     # a reset went out: the next plan starts from ζ
         self._initialised = (0.0, 0)                 # (wall time [s], count) of nominals started from ζ
         self._seen_idle = False                      # a reference in IDLE came: flights start on the ground
         self._next_sample_s = 0.0
@@ -206,13 +207,12 @@ class ControllerNode(Node):
             self._fallback, self._fallback_reason = "hold", "no fresh load/state: no setpoints (vehicle failsafe)"
             return
         if self._mode == FlightMode.IDLE:
-            if self._seen_idle:  # no reference yet (a restart may be in flight): no motors-off either
-                self._publish(idle_commands(self._n, self._state.rotation))
+            self._publish(idle_commands(self._n, self._state.rotation))
             return
         if self._pending is not None and now >= self._next_sample_s - 1e-9:
             submitted = self._worker.submit(MpcRequest(self._state, self._pending, now, reset=self._needs_reset))
             if submitted and self._needs_reset:
-                self._reset_sample_s = now
+                self._restarting = True
             if submitted:
                 self._needs_reset = False
             self._next_sample_s = (self._next_sample_s if self._next_sample_s > 0 else now) + self._controller.sample_s
@@ -254,7 +254,8 @@ class ControllerNode(Node):
             if self._mode == FlightMode.IDLE:
                 continue  # a plan solved before IDLE arrived
             self._controller.adopt_plan(result.plan, result.reference)
-            if result.t_s == self._reset_sample_s:
+            if self._restarting:  # the first plan after a reset (an earlier refused one leaves no nominal)
+                self._restarting = False
                 self._initialised = (time.time(), self._initialised[1] + 1)
                 self.get_logger().info(f"nominal started from the measured state (Algorithm 1), t_k = "
                                        f"{result.t_s:.2f} s: p0 = {np.round(result.plan.states[0][:3], 3).tolist()} m")

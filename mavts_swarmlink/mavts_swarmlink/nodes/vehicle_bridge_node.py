@@ -9,9 +9,8 @@ valid setpoint, the vehicle-side failsafe setpoint, or motors off), and sends
 each vehicle's heartbeat and telemetry built from ``plant/vehicle_states``
 (mavts_msgs/VehicleTelemetryArray). Each flight controller's vertical-velocity
 estimate (its EKF's, which the failsafe descent flies on) is the simulated
-system's: ``linear_velocity.z`` of ``load/state`` (mavts_msgs/LoadState, the
-system COM; a vehicle's own differs by the rotation term, |omega0| x 0.4 m on
-prototype_3quad). The protocol and the failsafe live in
+truth at its joint: from ``load/state`` (mavts_msgs/LoadState) and the joint's
+place on the load, ``vehicle_positions_m``. The protocol and the failsafe live in
 :mod:`mavts_swarmlink.vehicle_endpoint` and :mod:`mavts_swarmlink.failsafe_descent`.
 """
 from __future__ import annotations
@@ -26,6 +25,7 @@ from rclpy.node import Node
 from mavts_msgs.msg import LoadState, VehicleSetpointArray, VehicleTelemetryArray
 from mavts_swarmlink.bus import open_bus
 from mavts_swarmlink.endpoint_base import receive_time_s
+from mavts_swarmlink.failsafe_descent import attachment_vertical_velocity
 from mavts_swarmlink.nodes.bus_params import BUS_PARAMETERS, bus_config
 from mavts_swarmlink.nodes.conversions import reports_from_msg, setpoint_to_msg
 from mavts_swarmlink.protocol import NodeMode
@@ -34,6 +34,9 @@ from mavts_swarmlink.vehicle_endpoint import VehicleConfig, VehicleEndpoint, Veh
 PARAMETERS = BUS_PARAMETERS + (
     ParamSpec("rate_hz", 200.0, "Hz", "rate of reading the bus and updating the flight controllers", 10.0, 5000.0),
     ParamSpec("keepalive_s", 0.05, "s", "republish unchanged flight-controller setpoints at least this often", 0.005, 1.0),
+    ParamSpec("vehicle_positions_m", [0.4, 0.0, 0.0, -0.2, 0.34641016151377546, 0.0, -0.2, -0.34641016151377546, 0.0],
+              "m, {F_l}", "joints (vehicle COMs) from the load COM, x y z per vehicle id in order (the airframe's "
+              "vehicle_positions_m; default prototype_3quad)", -100.0, 100.0),
     ParamSpec("silent_vehicle_ids", [0], "Swarmlink node id",
               "simulated failure, settable at run time: these vehicles' CAN transmitters send nothing (no "
               "heartbeat, no telemetry; they still receive); [0]: none", 0, 15),
@@ -60,6 +63,11 @@ class VehicleBridgeNode(Node):
         self._modes = {endpoint.vehicle_id: endpoint.mode for endpoint in self._endpoints}
         self._phases: dict[int, object] = {endpoint.vehicle_id: None for endpoint in self._endpoints}
         self._keepalive_s = values["keepalive_s"]
+        flat = [float(v) for v in values["vehicle_positions_m"]]
+        if len(flat) != 3 * len(self._endpoints):
+            raise ParameterError(f"parameter 'vehicle_positions_m' needs 3 numbers per vehicle "
+                                 f"({3 * len(self._endpoints)}), got {len(flat)}")
+        self._attachments = [tuple(flat[3 * i:3 * i + 3]) for i in range(len(self._endpoints))]
         self._silent = frozenset(int(v) for v in values["silent_vehicle_ids"]) - {0}
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._last_signature: tuple | None = None
@@ -91,8 +99,11 @@ class VehicleBridgeNode(Node):
 
     def _on_load_state(self, message: LoadState) -> None:
         now = time.monotonic()
-        for endpoint in self._endpoints:
-            endpoint.estimate(float(message.linear_velocity.z), now)
+        q, v, w = message.pose.orientation, message.linear_velocity, message.angular_velocity
+        p, c = message.pose.position, message.load_com_position
+        for endpoint, attachment in zip(self._endpoints, self._attachments):
+            endpoint.estimate(attachment_vertical_velocity((q.w, q.x, q.y, q.z), (v.x, v.y, v.z), (w.x, w.y, w.z),
+                                                           (c.x - p.x, c.y - p.y, c.z - p.z), attachment), now)
 
     def _on_timer(self) -> None:
         now = time.monotonic()
