@@ -247,3 +247,20 @@ def test_the_vertical_velocity_of_a_joint_includes_the_load_rotation() -> None:
                                         (0.4, 0.0, 0.0)) == pytest.approx(0.0, abs=1e-12)
     assert attachment_vertical_velocity(yawed, (0.0, 0.0, 0.0), (0.0, 0.1, 0.0), (0.0, 0.0, 0.0),
                                         (0.4, 0.0, 0.0)) == pytest.approx(-0.04)
+
+
+def test_the_fault_doc_states_the_failsafe_numbers_of_the_code() -> None:
+    from mavts_swarmlink.protocol import (FAILSAFE_LANDED_SPEED_M_S, FAILSAFE_VELOCITY_GAIN_1_S,
+                                          HOVER_SHARE_TIME_CONSTANT_S, OFFLINE_TIMEOUT_S)
+    doc = (Path(__file__).resolve().parent.parent / "mavts_bringup" / "docs" / "faults.md").read_text()
+    for text in (f"`v_ref = 0` for the first {FAILSAFE_HOLD_S:g} s (`FAILSAFE_HOLD_S`)",
+                 f"`v_ref = {FAILSAFE_DESCENT_RATE_M_S:g} m/s` down (`FAILSAFE_DESCENT_RATE_M_S`)",
+                 f"`k_v = {FAILSAFE_VELOCITY_GAIN_1_S:g} 1/s`",
+                 f"`a_max = {FAILSAFE_ACCEL_LIMIT_M_S2 / GRAVITY_M_S2:g} g`",
+                 f"a low-pass ({HOVER_SHARE_TIME_CONSTANT_S:g} s)",
+                 f"slower than {FAILSAFE_LANDED_SPEED_M_S:g} m/s for {FAILSAFE_LANDED_S:g} s",
+                 f"over {REENGAGE_RAMP_S:g} s\n  (`REENGAGE_RAMP_S`)",
+                 f"{FAILSAFE_THRUST_FRACTION:g} × its last\n  thrust",
+                 f"after `offline_hold_s`\n({DecisionLimits().offline_hold_s:g} s)",
+                 f"3 missed heartbeats ({OFFLINE_TIMEOUT_S:g} s)"):
+        assert text in doc, text
