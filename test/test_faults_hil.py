@@ -164,24 +164,28 @@ def _installed(env: dict[str, str]) -> None:
             pytest.skip(f"{package}/{executable} is not installed (scripts/mavts setup)")
 
 
-def _activate(ros_env: dict[str, str], monkeypatch: pytest.MonkeyPatch) -> None:
+def _run_row(module: str, ros_env: dict[str, str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> dict:
+    """Run the row of ``mavts_bringup.faults.<module>`` in the test's ROS domain; its observations, it held."""
+    pytest.importorskip("rclpy", reason="the harness is a ROS client (scripts/mavts test)")
+    import importlib
     _installed(ros_env)
     for key in ("ROS_DOMAIN_ID", "AMENT_PREFIX_PATH", "ROS_AUTOMATIC_DISCOVERY_RANGE", "PYTHONPATH",
                 "LD_LIBRARY_PATH"):
         if key in ros_env:
             monkeypatch.setenv(key, ros_env[key])
+    result = importlib.import_module(f"mavts_bringup.faults.{module}").run(FaultContext(out_dir=tmp_path, seed=1))
+    seen = json.loads((tmp_path / "observations.json").read_text())
+    assert result.passed, (result.detail, json.dumps(seen, indent=1)[:4000])
+    assert seen["failures"] == []
+    return seen
 
 
 @pytest.mark.slow
 @pytest.mark.ros
 def test_controller_stops_failsafe_recovery_and_descent(ros_env: dict[str, str], tmp_path: Path,
                                                         monkeypatch: pytest.MonkeyPatch) -> None:
-    pytest.importorskip("rclpy", reason="the harness is a ROS client (scripts/mavts test)")
     from mavts_bringup.faults import hil_node
-    _activate(ros_env, monkeypatch)
-    result = hil_node.run(FaultContext(out_dir=tmp_path, seed=1))
-    seen = json.loads((tmp_path / "observations.json").read_text())
-    assert result.passed, (result.detail, json.dumps(seen, indent=1)[:4000])
+    seen = _run_row("hil_node", ros_env, tmp_path, monkeypatch)
     for freeze in seen["freezes"]:
         assert max(freeze["vehicle_failsafe_after_s"].values()) <= hil_node.DETECTION_BOUND_S
         assert freeze["link_stale_after_s"] <= hil_node.DETECTION_BOUND_S
@@ -200,12 +204,8 @@ def test_controller_stops_failsafe_recovery_and_descent(ros_env: dict[str, str],
 @pytest.mark.ros
 def test_a_silent_vehicle_is_marked_offline_and_the_load_lands(ros_env: dict[str, str], tmp_path: Path,
                                                                  monkeypatch: pytest.MonkeyPatch) -> None:
-    pytest.importorskip("rclpy", reason="the harness is a ROS client (scripts/mavts test)")
     from mavts_bringup.faults import hil_link
-    _activate(ros_env, monkeypatch)
-    result = hil_link.run(FaultContext(out_dir=tmp_path, seed=1))
-    seen = json.loads((tmp_path / "observations.json").read_text())
-    assert result.passed, (result.detail, seen)
+    seen = _run_row("hil_link", ros_env, tmp_path, monkeypatch)
     assert seen["offline_after_s"] <= hil_link.DETECTION_BOUND_S and seen["others_always_online"]
     assert seen["event_after_s"] is not None
     assert seen["hold_after_offline_s"] <= hil_link.REACTION_BOUND_S
@@ -218,12 +218,8 @@ def test_a_silent_vehicle_is_marked_offline_and_the_load_lands(ros_env: dict[str
 @pytest.mark.ros
 def test_a_restarted_controller_starts_from_the_measured_state(ros_env: dict[str, str], tmp_path: Path,
                                                                monkeypatch: pytest.MonkeyPatch) -> None:
-    pytest.importorskip("rclpy", reason="the harness is a ROS client (scripts/mavts test)")
     from mavts_bringup.faults import hil_restart
-    _activate(ros_env, monkeypatch)
-    result = hil_restart.run(FaultContext(out_dir=tmp_path, seed=1))
-    seen = json.loads((tmp_path / "observations.json").read_text())
-    assert result.passed, (result.detail, seen)
+    seen = _run_row("hil_restart", ros_env, tmp_path, monkeypatch)
     assert seen["failsafe_after_s"] <= hil_restart.DETECTION_BOUND_S
     assert seen["max_thrust_step_n"] <= hil_restart.THRUST_JUMP_BOUND_N
     assert seen["motors_off_tracked_airborne"] == 0, "motors off with the load airborne"

@@ -1,29 +1,12 @@
 """Fault rows of the node graph: nodes that stop or restart, a vehicle whose link goes silent, the operator.
 
-Each row's injection lives in its own module (``hil_node``, ``hil_link``, ``hil_operator``); this module states
+Each row's injection lives in its own module (``hil_node``, ``hil_restart``, ``hil_link``, ``hil_operator``); this module states
 the promises. The bounds quoted here are the constants the injections judge against.
 """
 from __future__ import annotations
 
 from mavts_bringup.faults import hil_link, hil_node, hil_operator, hil_restart
-from mavts_bringup.faults.model import FaultCase, FaultContext, FaultResult
-
-
-def _controller_stops(ctx: FaultContext) -> FaultResult:
-    return hil_node.run(ctx)
-
-
-def _controller_restarted(ctx: FaultContext) -> FaultResult:
-    return hil_restart.run(ctx)
-
-
-def _vehicle_silent(ctx: FaultContext) -> FaultResult:
-    return hil_link.run(ctx)
-
-
-def _operator(ctx: FaultContext) -> FaultResult:
-    return hil_operator.run(ctx)
-
+from mavts_bringup.faults.model import FaultCase
 
 CASES: tuple[FaultCase, ...] = (
     FaultCase(
@@ -39,7 +22,7 @@ CASES: tuple[FaultCase, ...] = (
                  f"{hil_node.REENGAGE_BOUND_S:g} s of SIGCONT; for good: touchdown at the descent rate, motors "
                  "off once landed",
         test="test/test_faults_hil.py::test_controller_stops_failsafe_recovery_and_descent",
-        run=_controller_stops, where="hil"),
+        run=hil_node.run, where="hil"),
     FaultCase(
         name=hil_restart.NAME, category="node",
         fault="the controller is killed (SIGKILL) in a hover and respawned at once",
@@ -52,7 +35,7 @@ CASES: tuple[FaultCase, ...] = (
                  f"{hil_restart.NOMINAL_START_BOUND_M:g} m of it) and says so in controller/status "
                  "(nominal_initialised); the vehicles re-engage; the load is back at the goal",
         test="test/test_faults_hil.py::test_a_restarted_controller_starts_from_the_measured_state",
-        run=_controller_restarted, where="hil"),
+        run=hil_restart.run, where="hil"),
     FaultCase(
         name=hil_link.NAME, category="link",
         fault=f"vehicle {hil_link.SILENT_VEHICLE}'s telemetry and heartbeats stop (the simulated vehicle's CAN "
@@ -65,7 +48,7 @@ CASES: tuple[FaultCase, ...] = (
         recovery=f"landed (IDLE) within {hil_link.LANDED_HORIZONTAL_M:g} m of the hold; the transmitter back, the "
                  f"vehicle is online again within {hil_link.BACK_ONLINE_BOUND_S:.2f} s",
         test="test/test_faults_hil.py::test_a_silent_vehicle_is_marked_offline_and_the_load_lands",
-        run=_vehicle_silent, where="hil"),
+        run=hil_link.run, where="hil"),
     FaultCase(
         name=hil_operator.NAME, category="operator",
         fault="goals that are NaN, inside an obstacle, outside the tilt band or workspace, not a rotation, in "
@@ -77,5 +60,5 @@ CASES: tuple[FaultCase, ...] = (
                  f"{hil_operator.RSS_GROWTH_BOUND_KIB // 1024} MiB",
         recovery="the next valid goal is accepted and becomes the reference",
         test="test/test_faults_operator.py::test_bad_operator_input_is_refused_and_the_reference_holds",
-        run=_operator, where="hil"),
+        run=hil_operator.run, where="hil"),
 )

@@ -9,7 +9,6 @@ the transmitter comes back and the vehicle is online again.
 """
 from __future__ import annotations
 
-import json
 import math
 import time
 
@@ -18,6 +17,7 @@ from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 
 from mavts_bringup.faults.hil_flight import GROUND_Z_M, NAMESPACE, Flight, first_after, hil_flight, read_topics
+from mavts_bringup.faults.hil_support import conclude, fmt
 from mavts_bringup.faults.model import FaultContext, FaultResult
 
 NAME = "link_vehicle_silent"
@@ -125,17 +125,12 @@ def run(ctx: FaultContext) -> FaultResult:
         flight.spin(2.0)
     d = _analyse(read_topics(flight.out / "recording.mcap", TOPICS), silent_s, back_s)
     failures = _judge(d)
-    d["failures"] = failures
     d["bounds"] = {"detection_s": DETECTION_BOUND_S, "reaction_s": REACTION_BOUND_S, "hold_s": OFFLINE_HOLD_S,
                    "back_online_s": BACK_ONLINE_BOUND_S}
-    (ctx.out_dir / "observations.json").write_text(json.dumps(d, indent=2) + "\n")
-    fmt = (lambda v: "-" if v is None else f"{v:.3f}")
-    detail = (f"vehicle {SILENT_VEHICLE} offline after {fmt(d['offline_after_s'])} s, others online; decision "
+    detail = conclude(ctx.out_dir, d, failures, f"vehicle {SILENT_VEHICLE} offline after {fmt(d['offline_after_s'])} s, others online; decision "
               f"HOLD +{fmt(d['hold_after_offline_s'])} s, LANDING +{fmt(d['landing_after_offline_s'])} s, IDLE "
               f"{fmt(d['idle_after_silent_s'])} s after the silence, {fmt(d.get('landed_from_hold_m'))} m from the "
               f"hold; back online {fmt(d['online_again_after_s'])} s after its transmitter")
-    if failures:
-        detail = "; ".join(failures) + " | " + detail
     back = d["online_again_after_s"] is not None and d["online_again_after_s"] <= BACK_ONLINE_BOUND_S
     landed = d["idle_after_silent_s"] is not None
     return FaultResult(name=NAME, category="link", injected=True, detected=d["offline_after_s"] is not None,

@@ -9,7 +9,6 @@ the stated rate on their own and switch their motors off once landed.
 """
 from __future__ import annotations
 
-import json
 import math
 import signal
 import time
@@ -24,6 +23,7 @@ from mavts_swarmlink.protocol import (
 )
 
 from mavts_bringup.faults.hil_flight import GROUND_Z_M, first_after, hil_flight, read_topics
+from mavts_bringup.faults.hil_support import conclude
 from mavts_bringup.faults.model import FaultContext, FaultResult
 
 NAME = "node_controller_stops"
@@ -171,8 +171,7 @@ def run(ctx: FaultContext) -> FaultResult:
     record = {"bounds": {"detection_s": DETECTION_BOUND_S, "reengage_s": REENGAGE_BOUND_S,
                          "hold_band_m": HOLD_BAND_M, "rate_m_s": FAILSAFE_DESCENT_RATE_M_S,
                          "rate_band_m_s": RATE_BAND_M_S, "recovery_ticks": RECOVERY_TICKS},
-              "freezes": freezes, "descent": descent, "failures": failures}
-    (ctx.out_dir / "observations.json").write_text(json.dumps(record, indent=2) + "\n")
+              "freezes": freezes, "descent": descent}
     short = [f for f in freezes if f["cont_s"] is not None]
     recovered = all(f.get("reengaged_after_s") is not None for f in short) and \
         descent.get("motors_off_after_touchdown_s") is not None
@@ -183,8 +182,7 @@ def run(ctx: FaultContext) -> FaultResult:
               + (f"; for good: level descent at {descent['descent_rate_mean_m_s']:.2f} m/s, touchdown "
                  f"{descent['touchdown_speed_m_s']:.2f} m/s after {descent['touchdown_after_s']:.1f} s"
                  if descent.get("descent_rate_mean_m_s") is not None else "; for good: no descent seen"))
-    if failures:
-        detail = "; ".join(failures) + " | " + detail
+    detail = conclude(ctx.out_dir, record, failures, detail)
     return FaultResult(name=NAME, category="node", injected=True,
                        detected=detection is not None and all(f["link_stale_after_s"] is not None for f in freezes),
                        detection_time_s=detection, behaviour_held=not failures, recovered=recovered,

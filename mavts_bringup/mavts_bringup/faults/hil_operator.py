@@ -10,7 +10,6 @@ and a valid goal B afterwards is accepted and becomes the reference (recovery).
 """
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -23,6 +22,7 @@ from std_msgs.msg import String
 from mavts_bringup.faults.hil_support import (
     child_env,
     client_node,
+    conclude,
     domain_id,
     executable,
     node_process,
@@ -245,14 +245,11 @@ def run(ctx: FaultContext) -> FaultResult:
         record["recovery_s"] = time.monotonic() - recovery_start if recovered else None
     detected = all(v is not None for v in latencies) and flood["refused_events"] > 0
     detection = max(v for v in latencies if v is not None) if any(v is not None for v in latencies) else None
-    record.update(failures=failures, detection_time_s=detection, alive=alive)
-    (ctx.out_dir / "observations.json").write_text(json.dumps(record, indent=2, default=str) + "\n")
-    detail = (f"{len(latencies)} bad inputs refused with reasons (slowest {detection or float('nan'):.3f} s); "
+    record.update(detection_time_s=detection, alive=alive)
+    detail = conclude(ctx.out_dir, record, failures, f"{len(latencies)} bad inputs refused with reasons (slowest {detection or float('nan'):.3f} s); "
               f"flood {FLOOD_COUNT} in {flood['seconds']:.2f} s: {flood['refused_events']} refusals published, "
               f"0 accepted, reference gap <= {flood['max_reference_gap_s']:.2f} s, "
               f"RSS +{(rss_after - rss_before) / 1024:.1f} MiB; goal B after {record['recovery_s'] or float('nan'):.2f} s")
-    if failures:
-        detail = "; ".join(failures) + " | " + detail
     return FaultResult(name=NAME, category="operator", injected=True, detected=detected,
                        detection_time_s=detection, behaviour_held=not failures and alive, recovered=recovered,
                        lost=FLOOD_COUNT - flood["refused_events"], seed=ctx.seed, detail=detail)

@@ -21,6 +21,7 @@ from mavts_swarmlink.protocol import DEFAULT_MAX_THRUST_N
 
 from mavts_bringup.faults.hil_flight import GOAL_M, GROUND_Z_M, first_after, hil_flight, read_topics
 from mavts_bringup.faults.hil_node import DETECTION_BOUND_S, FAILSAFE_BIT, TILT_COS_MIN
+from mavts_bringup.faults.hil_support import conclude, fmt
 from mavts_bringup.faults.model import FaultContext, FaultResult
 
 NAME = "node_controller_restarted"
@@ -130,18 +131,14 @@ def run(ctx: FaultContext) -> FaultResult:
     back = d["final_goal_error_m"] is not None and d["final_goal_error_m"] <= 0.15
     if not back:
         failures.append(f"not back at the goal ({d['final_goal_error_m']} m)")
-    d.update(failures=failures, bounds={"thrust_step_n": THRUST_JUMP_BOUND_N, "nominal_start_m": NOMINAL_START_BOUND_M,
-                                        "detection_s": DETECTION_BOUND_S})
-    (ctx.out_dir / "observations.json").write_text(json.dumps(d, indent=2) + "\n")
-    fmt = (lambda v: "-" if v is None else f"{v:.3f}")
-    detail = (f"failsafe {fmt(d['failsafe_after_s'])} s after the kill; restarted after "
+    d["bounds"] = {"thrust_step_n": THRUST_JUMP_BOUND_N, "nominal_start_m": NOMINAL_START_BOUND_M,
+                   "detection_s": DETECTION_BOUND_S}
+    detail = conclude(ctx.out_dir, d, failures, f"failsafe {fmt(d['failsafe_after_s'])} s after the kill; restarted after "
               f"{fmt(None if d['restart_s'] is None else d['restart_s'] - kill_s)} s, setpoints again after "
               f"{fmt(d['setpoints_again_after_s'])} s, re-engaged after {fmt(d['reengaged_after_s'])} s; largest "
               f"thrust step {fmt(d['max_thrust_step_n'])} N; nominal from the measured state "
               f"({fmt(d.get('nominal_start_offset_m'))} m), said so: {d.get('says_nominal_from_measured_state')}; "
               f"lowest {fmt(d['min_height_m'])} m above ground, tilt e3'R0e3 >= {fmt(d['tilt_cos_min'])}; back at the goal ({fmt(d['final_goal_error_m'])} m)")
-    if failures:
-        detail = "; ".join(failures) + " | " + detail
     return FaultResult(name=NAME, category="node", injected=True, detected=d["failsafe_after_s"] is not None,
                        detection_time_s=d["failsafe_after_s"], behaviour_held=not failures,
                        recovered=back and d["reengaged_after_s"] is not None, seed=ctx.seed, detail=detail)

@@ -7,6 +7,7 @@ its log in the row's directory, and an in-process client node on its own rclpy C
 """
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -118,3 +119,15 @@ def rss_kib(pid: int) -> int:
     except OSError:
         pass
     return 0
+
+
+def fmt(value: float | None) -> str:
+    """A measured time or distance for a row's detail line ('-' when not seen)."""
+    return "-" if value is None else f"{value:.3f}"
+
+
+def conclude(out_dir: Path, record: dict, failures: list[str], detail: str) -> str:
+    """Write ``observations.json`` (every measurement and bound of the row); the detail with the failures first."""
+    record["failures"] = failures
+    (out_dir / "observations.json").write_text(json.dumps(record, indent=2, default=str) + "\n")
+    return "; ".join(failures) + " | " + detail if failures else detail
