@@ -74,12 +74,12 @@ def test_failsafe_holds_then_descends_on_the_hover_share_and_switches_off_landed
             assert out.mode == NodeMode.FAILSAFE or t - now <= SETPOINT_TIMEOUT_S + DT
             if out.mode == NodeMode.FAILSAFE:
                 assert out.setpoint.quaternion_wxyz[1:3] == (0.0, 0.0), "level in the failsafe"
-            landed = phases.get(DescentPhase.DESCENT) and t - phases[DescentPhase.DESCENT] > 3.0
+            landed = phases.get(DescentPhase.DESCENT) and t - phases[DescentPhase.DESCENT] > 4.5
             lift = out.setpoint.thrust_n * vertical_fraction(out.setpoint.quaternion_wxyz)
             v_z = 0.0 if landed else v_z + DT * GRAVITY_M_S2 * (1.0 - lift / hover)
             if t < now + FAILSAFE_HOLD_S:
                 assert abs(v_z) < 1e-3, "hover share: no sink while holding"
-            if 2.5 < t - now - FAILSAFE_HOLD_S < 3.0:  # five time constants of the velocity loop
+            if 3.5 < t - now - FAILSAFE_HOLD_S < 4.5:  # seven time constants of the profile and its loop
                 assert v_z == pytest.approx(FAILSAFE_DESCENT_RATE_M_S, abs=0.02)
         assert phases[DescentPhase.HOLD] == pytest.approx(now + SETPOINT_TIMEOUT_S, abs=2 * DT)
         assert phases[DescentPhase.DESCENT] - phases[DescentPhase.HOLD] == pytest.approx(FAILSAFE_HOLD_S, abs=2 * DT)
@@ -260,3 +260,20 @@ def test_the_fault_doc_states_the_failsafe_numbers_of_the_code() -> None:
                  f"after `offline_hold_s`\n({DecisionLimits().offline_hold_s:g} s)",
                  f"3 missed heartbeats ({OFFLINE_TIMEOUT_S:g} s)"):
         assert text in doc, text
+
+
+def test_following_its_own_height_profile_brings_a_sinking_corner_back() -> None:
+    from mavts_swarmlink.protocol import FAILSAFE_HEIGHT_GAIN_1_S, FAILSAFE_VELOCITY_GAIN_1_S
+    descent = FailsafeDescent(DescentConfig())
+    descent.start(0.0)
+    hover = 17.5
+    assert descent.thrust_n(hover, 0.0, 0.0, 33.0, height_z_m=-1.2) == pytest.approx(hover)  # the profile starts here
+    # 0.1 m below its profile (z down: larger z) and not moving: more thrust, by k_v k_z 0.1 m / g.
+    lifted = descent.thrust_n(hover, 0.0, 0.5, 33.0, height_z_m=-1.1)
+    assert lifted == pytest.approx(hover * (1 + FAILSAFE_VELOCITY_GAIN_1_S * FAILSAFE_HEIGHT_GAIN_1_S * 0.1
+                                            / GRAVITY_M_S2))
+    # In the descent the profile follows the velocity loop's response towards the stated rate: on it, the share.
+    t, k_v, rate = FAILSAFE_HOLD_S + 1.0, FAILSAFE_VELOCITY_GAIN_1_S, FAILSAFE_DESCENT_RATE_M_S
+    v_profile = rate * (1.0 - math.exp(-k_v))
+    on_profile = -1.2 + rate * (1.0 - (1.0 - math.exp(-k_v)) / k_v)
+    assert descent.thrust_n(hover, v_profile, t, 33.0, height_z_m=on_profile) == pytest.approx(hover)

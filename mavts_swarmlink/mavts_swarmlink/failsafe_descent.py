@@ -11,7 +11,11 @@ descent uses exactly that, with no knowledge of the load or of the other vehicle
   part ``T e3'R e3`` of the valid setpoints (:class:`HoverShare`): levelled, that thrust lifts what the
   vehicle lifted before; each vehicle closes its own vertical-velocity loop, so a vehicle
   that sinks faster than the others gives more thrust and the load stays level;
-* ``v_ref = 0`` for ``hold_s`` (a short outage is ridden through at constant height), then ``descent_rate``;
+* ``v_ref = v_profile + k_z (z_profile - z)``: the vehicle's own height profile from where it entered the
+  failsafe, level for ``hold_s`` (a short outage is ridden through at constant height), then down with
+  ``v_profile = descent_rate (1 - exp(-k_v t))``, the velocity loop's own response, so a vehicle that follows
+  its loop is on its profile and the rate does not overshoot; following its own height, each corner of the load keeps its height relative to the others,
+  so the load keeps the tilt it had (without a height estimate the term is left out);
 * once descending and slower than ``landed_speed`` for ``landed_s`` the vehicle is on the ground: thrust 0.
 
 Pure: times come from the caller.
@@ -25,6 +29,7 @@ from dataclasses import dataclass
 from mavts_swarmlink.protocol import (
     FAILSAFE_ACCEL_LIMIT_M_S2,
     FAILSAFE_DESCENT_RATE_M_S,
+    FAILSAFE_HEIGHT_GAIN_1_S,
     FAILSAFE_HOLD_S,
     FAILSAFE_LANDED_S,
     FAILSAFE_LANDED_SPEED_M_S,
@@ -47,6 +52,7 @@ class DescentConfig:
     hold_s: float = FAILSAFE_HOLD_S
     descent_rate_m_s: float = FAILSAFE_DESCENT_RATE_M_S
     velocity_gain_1_s: float = FAILSAFE_VELOCITY_GAIN_1_S
+    height_gain_1_s: float = FAILSAFE_HEIGHT_GAIN_1_S
     accel_limit_m_s2: float = FAILSAFE_ACCEL_LIMIT_M_S2
     hover_time_constant_s: float = HOVER_SHARE_TIME_CONSTANT_S
     landed_speed_m_s: float = FAILSAFE_LANDED_SPEED_M_S
@@ -54,7 +60,7 @@ class DescentConfig:
     gravity_m_s2: float = GRAVITY_M_S2
 
     def __post_init__(self) -> None:
-        for name in ("descent_rate_m_s", "velocity_gain_1_s", "accel_limit_m_s2", "hover_time_constant_s",
+        for name in ("descent_rate_m_s", "velocity_gain_1_s", "height_gain_1_s", "accel_limit_m_s2", "hover_time_constant_s",
                      "landed_speed_m_s", "landed_s", "gravity_m_s2"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
@@ -93,12 +99,15 @@ class FailsafeDescent:
         self.started_s: float | None = None
         self.phase = DescentPhase.HOLD
         self._slow_since_s: float | None = None
+        self.start_z_m: float | None = None
 
     def start(self, now_s: float) -> None:
-        self.started_s, self.phase, self._slow_since_s = now_s, DescentPhase.HOLD, None
+        self.started_s, self.phase, self._slow_since_s, self.start_z_m = now_s, DescentPhase.HOLD, None, None
 
-    def thrust_n(self, hover_n: float, vertical_velocity_m_s: float, now_s: float, max_thrust_n: float) -> float:
-        """Thrust [N] at ``now_s`` from the hover share and the vertical velocity [m/s; {E}, z down]."""
+    def thrust_n(self, hover_n: float, vertical_velocity_m_s: float, now_s: float, max_thrust_n: float,
+                 height_z_m: float | None = None) -> float:
+        """Thrust [N] at ``now_s`` from the hover share, the vertical velocity [m/s; {E}, z down] and, when
+        known, the height z [m; {E}, z down]."""
         c = self.config
         elapsed_s = 0.0 if self.started_s is None else now_s - self.started_s
         if self.phase == DescentPhase.HOLD and elapsed_s >= c.hold_s:
@@ -110,7 +119,14 @@ class FailsafeDescent:
                 self.phase = DescentPhase.LANDED
         if self.phase == DescentPhase.LANDED:
             return 0.0
-        v_ref = c.descent_rate_m_s if self.phase == DescentPhase.DESCENT else 0.0
+        descending_s = max(0.0, elapsed_s - c.hold_s)
+        lag = math.exp(-c.velocity_gain_1_s * descending_s)
+        v_ref = c.descent_rate_m_s * (1.0 - lag)
+        if height_z_m is not None:
+            if self.start_z_m is None:
+                self.start_z_m = height_z_m
+            profile_z_m = self.start_z_m + c.descent_rate_m_s * (descending_s - (1.0 - lag) / c.velocity_gain_1_s)
+            v_ref += c.height_gain_1_s * (profile_z_m - height_z_m)
         accel = min(c.accel_limit_m_s2, max(-c.accel_limit_m_s2, c.velocity_gain_1_s * (v_ref - vertical_velocity_m_s)))
         return min(max_thrust_n, max(0.0, hover_n * (1.0 - accel / c.gravity_m_s2)))
 
@@ -123,6 +139,12 @@ def _rotate(q_wxyz: tuple[float, float, float, float], v: tuple[float, float, fl
     cx, cy, cz = y * vz - z * vy, z * vx - x * vz, x * vy - y * vx
     return (vx + 2.0 * (w * cx + y * cz - z * cy), vy + 2.0 * (w * cy + z * cx - x * cz),
             vz + 2.0 * (w * cz + x * cy - y * cx))
+
+
+def attachment_height(com_z_m: float, load_q_wxyz: tuple[float, float, float, float],
+                      com_to_load_m: tuple[float, float, float], attachment_m: tuple[float, float, float]) -> float:
+    """Height z [m; {E}, z down] of a point of the rigid load (see :func:`attachment_vertical_velocity`)."""
+    return com_z_m + com_to_load_m[2] + _rotate(load_q_wxyz, attachment_m)[2]
 
 
 def attachment_vertical_velocity(load_q_wxyz: tuple[float, float, float, float],

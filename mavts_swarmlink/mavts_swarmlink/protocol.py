@@ -303,6 +303,8 @@ FAILSAFE_DESCENT_RATE_M_S = 0.5
 """Controlled failsafe descent rate [m/s, down]: touchdown as from a 1.3 cm drop."""
 FAILSAFE_VELOCITY_GAIN_1_S = 2.0
 """Vertical-velocity feedback of the failsafe (a 0.5 s time constant) [1/s]."""
+FAILSAFE_HEIGHT_GAIN_1_S = 0.8
+"""Height feedback of the failsafe: each vehicle follows its own height profile (keeps the load's tilt) [1/s]."""
 FAILSAFE_ACCEL_LIMIT_M_S2 = 0.3 * GRAVITY_M_S2
 """|vertical acceleration| the failsafe commands: thrust within ±30 % of the hover share [m/s²]."""
 HOVER_SHARE_TIME_CONSTANT_S = 1.0

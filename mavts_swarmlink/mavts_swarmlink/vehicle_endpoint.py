@@ -203,6 +203,7 @@ class VehicleEndpoint(EndpointBase):
         self.descent = FailsafeDescent(config.descent)
         self.vertical_velocity_m_s: float | None = None
         self.vertical_velocity_time_s: float | None = None
+        self.height_z_m: float | None = None
         self._ramp: tuple[float, float] | None = None  # (start [s], failsafe thrust [N]) of a re-engagement
 
     # ----------------------------------------------------------------- receive
@@ -354,10 +355,12 @@ class VehicleEndpoint(EndpointBase):
         thrust = from_n + max(0.0, share) * (setpoint.thrust_n - from_n)
         return Setpoint(setpoint.vehicle_id, setpoint.quaternion_wxyz, setpoint.body_rate_rad_s, thrust)
 
-    def estimate(self, vertical_velocity_m_s: float, now_s: float) -> None:
-        """The flight controller's vertical velocity [m/s; {E}, z down] at ``now_s`` (its EKF's)."""
+    def estimate(self, vertical_velocity_m_s: float, now_s: float, height_z_m: float | None = None) -> None:
+        """The flight controller's vertical velocity [m/s; {E}, z down] and height z [m; {E}, z down] at
+        ``now_s`` (its EKF's; height optional)."""
         if math.isfinite(vertical_velocity_m_s):
             self.vertical_velocity_m_s, self.vertical_velocity_time_s = float(vertical_velocity_m_s), now_s
+            self.height_z_m = float(height_z_m) if height_z_m is not None and math.isfinite(height_z_m) else None
 
     def _velocity(self, now_s: float) -> float | None:
         if self.vertical_velocity_time_s is None or \
@@ -383,7 +386,7 @@ class VehicleEndpoint(EndpointBase):
         if velocity is None or hover is None:
             thrust = self.config.failsafe_thrust_fraction * last.thrust_n
         else:
-            thrust = self.descent.thrust_n(hover, velocity, now_s, self.config.max_thrust_n)
+            thrust = self.descent.thrust_n(hover, velocity, now_s, self.config.max_thrust_n, self.height_z_m)
         return Setpoint(self.vehicle_id, level_quaternion(last.quaternion_wxyz), (0.0, 0.0, 0.0), thrust)
 
     def load_online(self, now_s: float) -> bool:

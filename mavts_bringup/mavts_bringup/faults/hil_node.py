@@ -94,7 +94,8 @@ def _descent(rows: dict, stop_s: float) -> dict:
     out: dict = {"touchdown_after_s": None if touch is None else touch[0] - stop_s}
     if touch is None:
         return out
-    steady = [m.linear_velocity.z for t, m in states if stop_s + FAILSAFE_HOLD_S + 1.0 <= t <= touch[0] - 0.1]
+    # From four time constants of the profile on (it starts like the velocity loop's step response).
+    steady = [m.linear_velocity.z for t, m in states if stop_s + FAILSAFE_HOLD_S + 2.0 <= t <= touch[0] - 0.1]
     last = [m for t, m in states if t < touch[0]]
     out["descent_rate_mean_m_s"] = sum(steady) / len(steady) if steady else None
     out["descent_rate_range_m_s"] = [min(steady), max(steady)] if steady else None

@@ -8,8 +8,8 @@ on ``plant/vehicle_commands`` (mavts_msgs/VehicleSetpointArray: the latest
 valid setpoint, the vehicle-side failsafe setpoint, or motors off), and sends
 each vehicle's heartbeat and telemetry built from ``plant/vehicle_states``
 (mavts_msgs/VehicleTelemetryArray). Each flight controller's vertical-velocity
-estimate (its EKF's, which the failsafe descent flies on) is the simulated
-truth at its joint: from ``load/state`` (mavts_msgs/LoadState) and the joint's
+and height estimates (its EKF's, which the failsafe descent flies on) are the
+simulated truth at its joint: from ``load/state`` (mavts_msgs/LoadState) and the joint's
 place on the load, ``vehicle_positions_m``. The protocol and the failsafe live in
 :mod:`mavts_swarmlink.vehicle_endpoint` and :mod:`mavts_swarmlink.failsafe_descent`.
 """
@@ -25,7 +25,7 @@ from rclpy.node import Node
 from mavts_msgs.msg import LoadState, VehicleSetpointArray, VehicleTelemetryArray
 from mavts_swarmlink.bus import open_bus
 from mavts_swarmlink.endpoint_base import receive_time_s
-from mavts_swarmlink.failsafe_descent import attachment_vertical_velocity
+from mavts_swarmlink.failsafe_descent import attachment_height, attachment_vertical_velocity
 from mavts_swarmlink.nodes.bus_params import BUS_PARAMETERS, bus_config
 from mavts_swarmlink.nodes.conversions import reports_from_msg, setpoint_to_msg
 from mavts_swarmlink.protocol import NodeMode
@@ -101,9 +101,11 @@ class VehicleBridgeNode(Node):
         now = time.monotonic()
         q, v, w = message.pose.orientation, message.linear_velocity, message.angular_velocity
         p, c = message.pose.position, message.load_com_position
+        quaternion, offset = (q.w, q.x, q.y, q.z), (c.x - p.x, c.y - p.y, c.z - p.z)
         for endpoint, attachment in zip(self._endpoints, self._attachments):
-            endpoint.estimate(attachment_vertical_velocity((q.w, q.x, q.y, q.z), (v.x, v.y, v.z), (w.x, w.y, w.z),
-                                                           (c.x - p.x, c.y - p.y, c.z - p.z), attachment), now)
+            endpoint.estimate(attachment_vertical_velocity(quaternion, (v.x, v.y, v.z), (w.x, w.y, w.z), offset,
+                                                           attachment), now,
+                              attachment_height(p.z, quaternion, offset, attachment))
 
     def _on_timer(self) -> None:
         now = time.monotonic()
