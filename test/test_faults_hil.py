@@ -246,11 +246,12 @@ def test_the_vertical_velocity_of_a_joint_includes_the_load_rotation() -> None:
 
 
 def test_the_fault_doc_states_the_failsafe_numbers_of_the_code() -> None:
-    from mavts_swarmlink.protocol import (FAILSAFE_LANDED_SPEED_M_S, FAILSAFE_VELOCITY_GAIN_1_S,
+    from mavts_swarmlink.protocol import (FAILSAFE_HEIGHT_GAIN_1_S, FAILSAFE_LANDED_SPEED_M_S, FAILSAFE_VELOCITY_GAIN_1_S,
                                           HOVER_SHARE_TIME_CONSTANT_S, OFFLINE_TIMEOUT_S)
     doc = (Path(__file__).resolve().parent.parent / "mavts_bringup" / "docs" / "faults.md").read_text()
-    for text in (f"`v_ref = 0` for the first {FAILSAFE_HOLD_S:g} s (`FAILSAFE_HOLD_S`)",
-                 f"`v_ref = {FAILSAFE_DESCENT_RATE_M_S:g} m/s` down (`FAILSAFE_DESCENT_RATE_M_S`)",
+    for text in (f"`v_profile = 0` for the first {FAILSAFE_HOLD_S:g} s (`FAILSAFE_HOLD_S`)",
+                 f"`v_profile = {FAILSAFE_DESCENT_RATE_M_S:g} m/s` down\n  (`FAILSAFE_DESCENT_RATE_M_S`)",
+                 f"`k_z = {FAILSAFE_HEIGHT_GAIN_1_S:g} 1/s`",
                  f"`k_v = {FAILSAFE_VELOCITY_GAIN_1_S:g} 1/s`",
                  f"`a_max = {FAILSAFE_ACCEL_LIMIT_M_S2 / GRAVITY_M_S2:g} g`",
                  f"a low-pass ({HOVER_SHARE_TIME_CONSTANT_S:g} s)",
