@@ -16,8 +16,8 @@ CASES: tuple[FaultCase, ...] = (
                   f"{hil_node.DETECTION_BOUND_S:.2f} s (50 ms setpoint timeout + one telemetry period + 50 ms)",
         reaction=f"vehicles level at their hover share, holding height for {hil_node.FAILSAFE_HOLD_S:g} s "
                  f"(within {hil_node.HOLD_BAND_M:g} m), then a level descent at "
-                 f"{hil_node.FAILSAFE_DESCENT_RATE_M_S:g} ± {hil_node.RATE_BAND_M_S:g} m/s on each vehicle's "
-                 "vertical velocity; tilt stays in the band",
+                 f"{hil_node.FAILSAFE_DESCENT_RATE_M_S:g} ± {hil_node.RATE_BAND_M_S:g} m/s, each vehicle on its own "
+                 "height profile and vertical velocity; tilt stays in the band",
         recovery=f"re-engaged only after {hil_node.RECOVERY_TICKS} valid ticks, within "
                  f"{hil_node.REENGAGE_BOUND_S:g} s of SIGCONT; for good: touchdown at the descent rate, motors "
                  "off once landed",
