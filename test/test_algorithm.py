@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mavts_bringup.faults.sim_harness import FaultySolver
 from mavts_controller.airframe import load_airframe
 from mavts_controller.algorithm import TubeMpcController
 from mavts_controller.mpc.configure import mpc_config
@@ -109,12 +110,15 @@ def test_feedback_is_not_blocked_by_a_slow_solve(controller: TubeMpcController) 
     release = threading.Event()
     entered = threading.Event()
 
-    def slow(result: BackendResult) -> BackendResult:
-        entered.set()
-        release.wait(timeout=10.0)
-        return result
+    backend = controller.mpc.backend
 
-    controller.mpc.solver_hook = slow
+    class Slow:  # the back end, held up until released
+        def solve(self, *args: object) -> BackendResult:
+            entered.set()
+            release.wait(timeout=10.0)
+            return backend.solve(*args)
+
+    controller.mpc.backend = Slow()
     worker = threading.Thread(target=controller.solve_mpc, args=(state, ref, 0.1))
     worker.start()
     try:
@@ -126,7 +130,7 @@ def test_feedback_is_not_blocked_by_a_slow_solve(controller: TubeMpcController) 
     finally:
         release.set()
         worker.join(timeout=10.0)
-        controller.mpc.solver_hook = None
+        controller.mpc.backend = backend
     assert controller.plan.t_s == pytest.approx(0.1)
     out = controller.feedback(state, vehicles(6), 0.15)
     assert out.diagnostics.mpc_t_s == pytest.approx(0.1)
@@ -137,14 +141,15 @@ def test_injected_failure_is_reported_and_commands_continue(controller: TubeMpcC
     ref = LoadReference(scenario.goal_position_m, scenario.goal_rotation)
     state = scenario.initial
     controller.step(state, vehicles(6), ref, 0.0)
-    controller.mpc.solver_hook = lambda r: BackendResult(r.w, False, "injected", r.iterations,
-                                                         r.cost)
+    backend = controller.mpc.backend
+    controller.mpc.backend = FaultySolver(backend, overrun_cpu_s=0.0)
+    controller.mpc.backend.fault = "failure"
     try:
         out = controller.step(state, vehicles(6), ref, 0.1)
     finally:
-        controller.mpc.solver_hook = None
+        controller.mpc.backend = backend
     d = out.diagnostics
-    assert d.fallback == "shifted_previous" and not d.mpc_success and d.mpc_status == "injected"
+    assert d.fallback == "shifted_previous" and not d.mpc_success and d.mpc_status == "injected_failure"
     assert len(out.commands) == 6 and d.allocation_feasible
 
 

@@ -26,8 +26,10 @@ START_TIMEOUT_S = 300.0  # a first start compiles the NMPC (cached afterwards)
 TIMEOUT_S = 20.0
 
 
-def resting_state() -> LoadState:
+def resting_state(stamp) -> LoadState:
+    """At rest on the ground, stamped now (the controller rejects a stale sample)."""
     message = LoadState()
+    message.header.stamp = stamp
     message.header.frame_id = "world"
     message.pose.orientation.w = 1.0
     return message
@@ -57,7 +59,7 @@ def test_controller_contract(ros_env: dict[str, str], tmp_path: Path) -> None:
         node.create_subscription(NominalTrajectory, "/c/controller/nominal", nominal.append, DIAGNOSTIC_QOS)
         state_pub = node.create_publisher(LoadState, "/c/load/state", CONTROL_QOS)
         reference_pub = node.create_publisher(LoadReference, "/c/reference", COMMAND_QOS)
-        node.create_timer(0.01, lambda: state_pub.publish(resting_state()))
+        node.create_timer(0.01, lambda: state_pub.publish(resting_state(node.get_clock().now().to_msg())))
 
         def alive() -> bool:
             assert process.poll() is None, log.read_text()[-3000:]

@@ -4,14 +4,16 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import numpy as np
 import pytest
+from mavts_bringup.faults.sim_harness import FaultySolver
 from mavts_controller.airframe import build_system_model, load_airframe
 from mavts_controller.mpc import model as nm
 from mavts_controller.mpc import problem as npb
 from mavts_controller.mpc.nominal_mpc import NominalMpc
-from mavts_controller.mpc.solver import BackendResult
 from mavts_controller.mpc.terminal import attitude_error_lee, saturate_wrench, terminal_values, terminal_wrench
 from mavts_controller.mpc.types import MpcConfig, MpcConstraints, MpcWeights, NominalModel, Obstacle
 from mavts_controller.so3 import exp_so3
@@ -209,18 +211,23 @@ def test_goal_change_needs_no_rebuild(mpc: NominalMpc) -> None:
 
 
 # -------------------------------------------------------------- fallbacks
-def failing(result: BackendResult) -> BackendResult:
-    return BackendResult(result.w, False, "injected_failure", result.iterations, result.cost)
+@contextmanager
+def failing(mpc: NominalMpc) -> Iterator[None]:
+    """Every solve inside the block fails (the back end wrapped, as the fault table does)."""
+    backend = mpc.backend
+    mpc.backend = FaultySolver(backend, overrun_cpu_s=0.0)
+    mpc.backend.fault = "failure"
+    try:
+        yield
+    finally:
+        mpc.backend = backend
 
 
 def test_fallback_sequence_on_injected_failures(mpc: NominalMpc) -> None:
     mpc.reset()
     x = start_state()
-    mpc.solver_hook = failing
-    try:
+    with failing(mpc):
         cold = mpc.solve(x, GOAL, 0.0)
-    finally:
-        mpc.solver_hook = None
     assert cold.fallback == "terminal_controller" and not cold.success
     assert cold.status == "injected_failure"
     u_term = mpc.terminal_input(x, GOAL.position_m, GOAL.rotation)
@@ -229,8 +236,7 @@ def test_fallback_sequence_on_injected_failures(mpc: NominalMpc) -> None:
     ok = mpc.solve(x, GOAL, 0.1)
     assert ok.success and ok.fallback == "none"
     x = nm.rk4_numpy(x, ok.inputs[0], 0.1, M_T, M_INERTIA, G)
-    mpc.solver_hook = failing
-    try:
+    with failing(mpc):
         shifted = mpc.solve(x, GOAL, 0.2)
         assert shifted.fallback == "shifted_previous"
         np.testing.assert_allclose(shifted.inputs[:-1], ok.inputs[1:], atol=1e-9)
@@ -239,8 +245,6 @@ def test_fallback_sequence_on_injected_failures(mpc: NominalMpc) -> None:
             x = nm.rk4_numpy(x, shifted.inputs[0], 0.1, M_T, M_INERTIA, G)
             shifted = mpc.solve(x, GOAL, 0.3 + 0.1 * k)
             fallbacks.append(shifted.fallback)
-    finally:
-        mpc.solver_hook = None
     n = mpc.layout.horizon_steps
     assert fallbacks[: n - 1] == ["shifted_previous"] * (n - 1)
     assert fallbacks[n - 1:] == ["terminal_controller"] * (len(fallbacks) - n + 1)

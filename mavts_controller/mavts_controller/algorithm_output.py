@@ -34,6 +34,18 @@ from mavts_controller.wrench_set import WrenchSet
 # stable up to T_a = 0.07 s (mavts_plant/docs/study_results.md, section 0b).
 BODY_RATE_FEEDFORWARD = False
 
+GUARANTEES = {
+    "obstacle_clearance": "the nominal keeps radius + position tube from each obstacle: the load keeps its "
+                          "radius only while inside the position tube",
+    "load_tilt": "the nominal tilt band is narrowed by the attitude tube: the load stays in the band only "
+                 "while inside the attitude tube",
+    "angular_rate": "the nominal rate bound is omega_max minus the rate tube: ||omega0|| <= omega_max only "
+                    "while inside the rate tube",
+    "input_set": "the tube's feedback stays in U_w (so allocates inside U_T) only while the errors are inside "
+                 "the tube: u_0,d left U_w",
+}
+"""What each lost guarantee means (the names of ``ControlDiagnostics.guarantees_lost``)."""
+
 
 class ControllerSets(Protocol):
     """What ``build_output`` reads of the controller: its model, limits and sets (``TubeMpcController`` has them)."""
@@ -91,6 +103,10 @@ class ControlDiagnostics:
     attitude_error, position_error_m, velocity_error_m_s, rate_error_rad_s :
         tracking errors ‖e‖ = sin θ̃, ‖p̃‖, ‖ṽ‖, ‖ω0 − R0ᵀR̄0ω̄0‖.
     inside_tube : every tracking error within its radius of Prop. 2.
+    position_tube_ratio, attitude_tube_ratio, velocity_tube_ratio, rate_tube_ratio : each tracking
+        error over its tube radius (> 1: outside that tube).
+    guarantees_lost : the constraints whose satisfaction the tube no longer guarantees at this call,
+        named as in :data:`GUARANTEES` (empty inside the tube and the input set).
     """
 
     t_s: float
@@ -122,6 +138,11 @@ class ControlDiagnostics:
     velocity_error_m_s: float
     rate_error_rad_s: float
     inside_tube: bool
+    position_tube_ratio: float = 0.0
+    attitude_tube_ratio: float = 0.0
+    velocity_tube_ratio: float = 0.0
+    rate_tube_ratio: float = 0.0
+    guarantees_lost: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -149,6 +170,25 @@ def _norm(a: np.ndarray) -> float:
     # as Python floats (one tolist, not three numpy-scalar lookups), same sum in the same order
     x, y, z = a.tolist()
     return math.sqrt(x * x + y * y + z * z)
+
+
+def _lost_guarantees(errors: dict[str, float], tube: TubeRadii,
+                     wrench_margins: tuple[float, float, float]) -> tuple[str, ...]:
+    """The names of :data:`GUARANTEES` that do not hold for these errors and margins (outside the tube).
+
+    The velocity tube guards no constraint of its own: it bounds how fast the position error grows, so
+    leaving it shows up as a position-tube excursion one step later.
+    """
+    lost = []
+    if errors["position_error_m"] > tube.position_m:
+        lost.append("obstacle_clearance")
+    if errors["attitude_error"] > tube.attitude_error:
+        lost.append("load_tilt")
+    if errors["rate_error_rad_s"] > tube.angular_velocity_rad_s:
+        lost.append("angular_rate")
+    if min(wrench_margins) < 0.0:
+        lost.append("input_set")
+    return tuple(lost)
 
 
 def _yaw_of(R: np.ndarray) -> float:
@@ -202,6 +242,9 @@ def build_output(ctrl: ControllerSets, load_state: LoadState,
               and errors["position_error_m"] <= tube.position_m
               and errors["velocity_error_m_s"] <= tube.velocity_m_s
               and errors["rate_error_rad_s"] <= tube.angular_velocity_rad_s)
+    wrench_margins = (ws.F_m_h_N - math.hypot(F_0d[0], F_0d[1]), ws.F_m_z_N - abs(F_0d[2] + ws.F_z_centre_N),
+                      ws.tau_m_Nm - _norm(tau_0d))
+    lost = () if inside and min(wrench_margins) >= 0.0 else _lost_guarantees(errors, tube, wrench_margins)
     sol = plan.solution
     diag = ControlDiagnostics(
         t_s=float(t_s), mpc_t_s=plan.t_s, mpc_status=sol.status, mpc_success=sol.success,
@@ -211,13 +254,15 @@ def build_output(ctrl: ControllerSets, load_state: LoadState,
         tilt_cos=tilt, tilt_margin=min(tilt - lim.tilt_cos_min, lim.tilt_cos_max - tilt),
         rate_rad_s=rate, rate_margin_rad_s=lim.omega_max_rad_s - rate,
         force_N=np.asarray(F_0d, float).copy(), torque_Nm=np.asarray(tau_0d, float).copy(),
-        wrench_margin_h_N=ws.F_m_h_N - math.hypot(F_0d[0], F_0d[1]),
-        wrench_margin_z_N=ws.F_m_z_N - abs(F_0d[2] + ws.F_z_centre_N),
-        wrench_margin_tau_Nm=ws.tau_m_Nm - _norm(tau_0d),
+        wrench_margin_h_N=wrench_margins[0], wrench_margin_z_N=wrench_margins[1],
+        wrench_margin_tau_Nm=wrench_margins[2],
         nominal_margin_h_N=tight.F_bar_m_h_N - math.hypot(F_bar[0], F_bar[1]),
         nominal_margin_z_N=tight.F_bar_m_z_N - abs(F_bar[2] + tight.F_z_centre_N),
         nominal_margin_tau_Nm=tight.tau_bar_m_Nm - _norm(tau_bar),
         allocation_feasible=bool(alloc.feasible), allocation_residual=float(np.linalg.norm(alloc.residual)),
-        inside_tube=bool(inside), **errors)
+        inside_tube=bool(inside), position_tube_ratio=errors["position_error_m"] / tube.position_m,
+        attitude_tube_ratio=errors["attitude_error"] / tube.attitude_error,
+        velocity_tube_ratio=errors["velocity_error_m_s"] / tube.velocity_m_s,
+        rate_tube_ratio=errors["rate_error_rad_s"] / tube.angular_velocity_rad_s, guarantees_lost=lost, **errors)
     return ControlOutput(commands=list(commands), nominal=nominal, tube=tube, diagnostics=diag,
                          thrust_vectors_N=np.asarray(alloc.thrust_vectors_N, float))

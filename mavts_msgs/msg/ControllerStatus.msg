@@ -17,3 +17,13 @@ uint32 mpc_failures          # failed or overrun solves since start
 float64 feedback_time_s      # wall time of the last feedback + allocation step [s]
 bool allocation_feasible     # the commanded wrench allocated inside U_T
 ConstraintMargin[] margins   # current constraint margins
+# Load-state plausibility check (mavts_controller.state_check): a rejected sample reaches neither the MPC nor the feedback
+uint32 state_rejections          # load/state samples rejected since start
+uint32 state_rejections_in_row   # consecutive rejections now (0: the last sample was accepted)
+string state_rejection_reason    # reason of the last rejection (state_check.REASONS; empty before the first)
+# Tube of Prop. 2: tracking error over its radius (> 1: outside) and what is then no longer guaranteed
+bool inside_tube                 # every tracking error within its radius
+float64 position_tube_ratio      # ||p0 - p_bar|| / position tube radius
+float64 attitude_tube_ratio      # ||e_R|| / attitude tube radius
+string[] guarantees_lost         # constraints not guaranteed while outside the tube (ControlDiagnostics.guarantees_lost)
+uint32 mpc_worker_restarts       # restarts of the NMPC worker process since start

@@ -14,7 +14,9 @@ IPOPT), and then at every sample ``t_k``:
 3. solves, times the solve, and on failure or overrun (warm solves slower
    than ``MpcConfig.budget_s``; a cold start is exempt) falls back to the
    shifted previous plan, and when none is left (first call, or N failures in
-   a row) to the terminal controller; ``MpcSolution.fallback`` says which.
+   a row) to the terminal controller; ``MpcSolution.fallback`` says which, and
+   ``MpcSolution.status`` why (the solver's status, ``non_finite_solution`` for
+   an answer with NaN or inf, or ``overrun``).
 
 The goal pose, obstacles and bounds are parameters: changing them never
 rebuilds or recompiles anything.
@@ -23,14 +25,13 @@ rebuilds or recompiles anything.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from mavts_controller.mpc import model as nm
 from mavts_controller.mpc import problem as npb
-from mavts_controller.mpc.solver import BackendResult, GaussNewtonSqp, IpoptSolver
+from mavts_controller.mpc.solver import GaussNewtonSqp, IpoptSolver
 from mavts_controller.mpc.terminal import saturate_wrench, terminal_values, terminal_wrench
 from mavts_controller.mpc.types import MpcConfig, MpcConstraints, MpcSolution, MpcWeights, NominalModel
 from mavts_controller.solver_cache import BufferedCall
@@ -99,9 +100,9 @@ class NominalMpc:
 
     Attributes
     ----------
-    solver_hook : callable or None
-        Test hook: when set, called as ``solver_hook(result) -> result`` on
-        each backend result before it is judged (fault injection).
+    backend : GaussNewtonSqp or IpoptSolver
+        The numerical back end (anything with their ``solve`` signature
+        returning a ``BackendResult``; a fault harness wraps it).
     build_seconds : float
         Time spent building (and, if not cached, compiling) the solver [s].
     """
@@ -128,7 +129,6 @@ class NominalMpc:
         self._step = nm.discrete_function(model.m_t_kg, model.M_t_kg_m2, model.gravity_m_s2,
                                           self.config.sample_s)
         self._step_call = BufferedCall(self._step)
-        self.solver_hook: Callable[[BackendResult], BackendResult] | None = None
         self._plan: np.ndarray | None = None
         self._failures_in_row = 0
         self._entry: TiltEntry | None = None
@@ -329,20 +329,21 @@ class NominalMpc:
         solve_time = time.perf_counter() - start
         # CPU time of this thread: what the solve costs without other processes' load
         solve_cpu = time.thread_time() - start_cpu
-        if self.solver_hook is not None:
-            result = self.solver_hook(result)
         # a cold start (initialisation, Algorithm 1) is exempt: its answer beats
         # a terminal-law fallback, and a threaded node's feedback is not blocked
         elapsed = solve_cpu if self.config.budget_clock == "cpu" else solve_time
         overrun = (not cold) and elapsed > self.config.budget_s
-        if result.success and not overrun and np.all(np.isfinite(result.w)):
+        finite = bool(np.all(np.isfinite(result.w)))
+        if result.success and not overrun and finite:
             self._plan = np.array(result.w, dtype=float)
             # x_0 is fixed by its bounds; remove the QP's 1e-11 round-off
             self._plan[self.layout.x_index(0)] = x0
             self._failures_in_row = 0
             fallback, status, success = "none", result.status, True
         else:
-            reason = "overrun" if (result.success and overrun) else result.status
+            # a solver that reports success with NaN in its answer is named as such, not by its status
+            reason = (result.status if not result.success else "non_finite_solution" if not finite
+                      else "overrun")
             self._failures_in_row += 1
             if candidate is not None and self._failures_in_row < N:
                 self._plan = candidate

@@ -11,6 +11,12 @@ matter: the feedback evaluates it at its own time). At most one request is in
 flight: a sample that comes while the worker is still busy is an overrun
 (counted), and the feedback keeps following the previous plan (the "shifted
 previous solution" fallback, then the terminal laws past its horizon).
+
+A worker that dies (``alive`` turns False) is replaced by :meth:`MpcWorker.restart`, at most
+``max_restarts`` times: the replacement builds its NMPC in the background (cached solver: a few
+seconds) while the feedback keeps following the last plan, then the terminal laws past its horizon;
+its first solve starts again from ζ̄ = ζ (Algorithm 1's initialisation). When the restarts are used
+up the worker stays down and the owner holds (see the controller node).
 """
 from __future__ import annotations
 
@@ -26,6 +32,9 @@ from mavts_controller.state import LoadReference, LoadState
 
 READY = "ready"
 STOP_TIMEOUT_S = 5.0
+MAX_RESTARTS = 3
+"""Restarts of a dead worker before its owner gives up: a worker that keeps dying has a cause a restart
+does not remove (e.g. out of memory), and each restart costs a build of the NMPC."""
 
 
 @dataclass(frozen=True)
@@ -98,15 +107,23 @@ def _serve(spec: ControllerSpec, requests, results) -> None:
 class MpcWorker:
     """Owner of the NMPC process; all methods are non-blocking except start/stop."""
 
-    def __init__(self, spec: ControllerSpec) -> None:
+    def __init__(self, spec: ControllerSpec, max_restarts: int = MAX_RESTARTS) -> None:
         # spawn, not fork: the parent runs DDS threads that a fork would copy mid-flight.
-        context = multiprocessing.get_context("spawn")
-        self._requests = context.Queue()
-        self._results = context.Queue()
-        self._process = context.Process(target=_serve, args=(spec, self._requests, self._results),
-                                        name="mavts_mpc_worker", daemon=True)
-        self.in_flight = False
+        self._context = multiprocessing.get_context("spawn")
+        self._spec = spec
+        self.max_restarts = int(max_restarts)
+        self.restarts = 0
         self.overruns = 0
+        self.build_error = ""
+        self._spawn()
+
+    def _spawn(self) -> None:
+        self._requests = self._context.Queue()
+        self._results = self._context.Queue()
+        self._process = self._context.Process(target=_serve, args=(self._spec, self._requests, self._results),
+                                              name="mavts_mpc_worker", daemon=True)
+        self.in_flight = False
+        self.ready = False
 
     def start(self, timeout_s: float) -> None:
         """Start and wait until the worker has built its NMPC (RuntimeError with its reason otherwise)."""
@@ -119,9 +136,35 @@ class MpcWorker:
         if answer != READY:
             self.stop()
             raise RuntimeError(f"the MPC worker could not build its NMPC: {answer}")
+        self.ready = True
+
+    def restart(self) -> bool:
+        """Replace a dead worker without waiting for its build; False once ``max_restarts`` are used up.
+
+        The replacement answers :meth:`poll` with nothing until it is ready; :meth:`submit` refuses
+        samples until then (not counted as overruns).
+        """
+        if self._process.is_alive():
+            raise RuntimeError("restart() of a worker that is alive (stop it first)")
+        if self.restarts >= self.max_restarts:
+            return False
+        self.restarts += 1
+        self._requests.close()
+        self._results.close()
+        self._spawn()
+        self._process.start()
+        return True
+
+    @property
+    def pid(self) -> int | None:
+        """Process id of the worker (None before start)."""
+        return self._process.pid
 
     def submit(self, request: MpcRequest) -> bool:
-        """Hand a sample to the worker; False (an overrun) while the previous one is still solving."""
+        """Hand a sample to the worker; False while it is building (not ready) or, an overrun, while
+        the previous sample is still solving."""
+        if not self.ready:
+            return False
         if self.in_flight:
             self.overruns += 1
             return False
@@ -130,13 +173,19 @@ class MpcWorker:
         return True
 
     def poll(self) -> MpcResult | None:
-        """The worker's answer, if one has arrived."""
-        try:
-            result = self._results.get_nowait()
-        except queue.Empty:
-            return None
-        self.in_flight = False
-        return result
+        """The worker's answer, if one has arrived (a restarted worker's ready signal is taken here)."""
+        while True:
+            try:
+                result = self._results.get_nowait()
+            except (queue.Empty, OSError, EOFError, ValueError):  # a killed worker can leave a torn queue
+                return None
+            if isinstance(result, MpcResult):
+                self.in_flight = False
+                return result
+            if result == READY:
+                self.ready = True
+            else:  # a restarted worker that could not build: it has exited
+                self.build_error = str(result)
 
     @property
     def alive(self) -> bool:

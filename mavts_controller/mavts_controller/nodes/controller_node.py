@@ -18,7 +18,14 @@ nominal; any other mode flies the reference (the next flight starts again
 from ζ̄ = ζ, Algorithm 1's initialisation). A reference the NMPC refuses (not
 admissible) is reported and the last valid one stays in force. Without a
 fresh load state no setpoints are sent, so the vehicles enter their own
-failsafe (mavts_swarmlink.vehicle_endpoint).
+failsafe (mavts_swarmlink.vehicle_endpoint). Each load-state sample passes
+:class:`mavts_controller.state_check.LoadStateCheck` first (finite, a rotation,
+fresh and monotonic stamp, a step the load can make): a rejected one triggers no
+tick, reaches neither the MPC nor the feedback and is counted in the status;
+``max_consecutive_rejections`` in a row or ``state_timeout_s`` without an
+accepted one is the same loss of the state. A dead NMPC worker is restarted (at
+most ``mpc.worker.MAX_RESTARTS`` times, the feedback following the last plan
+meanwhile); once the restarts are used up the status says hold.
 """
 from __future__ import annotations
 
@@ -32,6 +39,7 @@ from mavts_controller.controller_setup import ControllerSpec, build_tube_mpc
 from mavts_controller.decision import FlightMode
 from mavts_controller.mpc.worker import MpcRequest, MpcWorker
 from mavts_controller.nodes.conversions import (
+    load_sample_from_msg,
     load_state_from_msg,
     nominal_to_msg,
     reference_from_msg,
@@ -52,6 +60,7 @@ from mavts_controller.nodes.node_params import (
 )
 from mavts_controller.so3 import exp_so3
 from mavts_controller.state import LoadReference, LoadState, VehicleCommand
+from mavts_controller.state_check import LoadStateCheck
 from mavts_msgs.msg import ControllerStatus, NominalTrajectory, VehicleSetpointArray, VehicleTelemetryArray
 from mavts_msgs.msg import LoadReference as LoadReferenceMsg
 from mavts_msgs.msg import LoadState as LoadStateMsg
@@ -117,6 +126,8 @@ class ControllerNode(Node):
         except RuntimeError as error:
             raise ParameterError(str(error)) from error
         self._state_timeout_s = values["state_timeout_s"]
+        self._state_check = LoadStateCheck()
+        self._rejection = ""  # reason and detail of the last rejected load/state sample
         self._t0 = time.monotonic()
         self._state: LoadState | None = None
         self._state_stamp = None
@@ -152,6 +163,15 @@ class ControllerNode(Node):
         return time.monotonic() - self._t0
 
     def _on_state(self, message: LoadStateMsg) -> None:
+        verdict = self._state_check.check(*load_sample_from_msg(message), now_s=self.get_clock().now().nanoseconds * 1e-9)
+        if not verdict.accepted:
+            self._rejection = f"{verdict.reason}: {verdict.detail}"
+            if verdict.lost:
+                self._fallback = "hold"
+                self._fallback_reason = (f"load/state rejected {verdict.consecutive_rejections} times in a row "
+                                         f"({self._rejection}): no setpoints (vehicle failsafe)")
+            self.get_logger().warning(f"load/state rejected: {self._rejection}", throttle_duration_sec=1.0)
+            return
         try:
             self._state = load_state_from_msg(message)
         except ValueError as error:
@@ -265,11 +285,23 @@ class ControllerNode(Node):
     def _publish_status(self) -> None:
         if self._now_s() - self._state_time_s > self._state_timeout_s:
             self._fallback, self._fallback_reason = "hold", "no fresh load/state: no setpoints (vehicle failsafe)"
+            if self._state_check.consecutive_rejections:
+                self._fallback_reason += f"; last sample rejected ({self._rejection})"
         if not self._worker.alive:
-            self._fallback, self._fallback_reason = "hold", "the NMPC worker process died"
+            if self._worker.restart():
+                self._needs_reset = True  # the new worker starts again from the measured state
+                self.get_logger().error(f"the NMPC worker process died: restart {self._worker.restarts} of "
+                                        f"{self._worker.max_restarts}, the feedback follows the last plan")
+            else:
+                self._fallback, self._fallback_reason = "hold", "the NMPC worker process died; restarts used up"
+        elif not self._worker.ready and self._fallback != "hold":
+            self._fallback, self._fallback_reason = "shifted_previous", (
+                f"the NMPC worker died and is being rebuilt (restart {self._worker.restarts} of "
+                f"{self._worker.max_restarts}): following the last plan")
         message = status_to_msg(self.get_clock().now().to_msg(), self._mode, self._diagnostics, self._fallback,
                                 self._fallback_reason, self._solves, self._failures + self._worker.overruns,
-                                self._feedback_time_s)
+                                self._feedback_time_s, self._state_check, self._rejection.split(":")[0],
+                                self._worker.restarts)
         self._status_pub.publish(message)
 
     def destroy_node(self) -> None:

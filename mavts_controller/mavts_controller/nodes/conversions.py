@@ -18,8 +18,9 @@ from mavts_controller.algorithm_output import ControlDiagnostics
 from mavts_controller.decision import FlightMode as CoreFlightMode
 from mavts_controller.decision import rotation_from_goal_quaternion
 from mavts_controller.mpc.model import unpack_state
-from mavts_controller.so3 import project_to_so3, quaternion_from_rotation
+from mavts_controller.so3 import project_to_so3, quaternion_from_rotation, rotation_from_quaternion
 from mavts_controller.state import LoadReference, LoadState, VehicleCommand, VehicleState
+from mavts_controller.state_check import LoadStateCheck
 from mavts_controller.tube import TubeRadii
 from mavts_msgs.msg import (
     ConstraintMargin,
@@ -89,6 +90,26 @@ def load_state_to_msg(state: LoadState, stamp: Time, load_com_position_m: Sequen
     message.angular_velocity = vector3(state.angular_velocity_rad_s)
     message.load_com_position = point(state.position_m if load_com_position_m is None else load_com_position_m)
     return message
+
+
+def load_sample_from_msg(message: LoadStateMsg) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+    """(p0 [m], R0, v0 [m/s], omega0 [rad/s], stamp [s]) of a load/state message, refusing nothing.
+
+    For :class:`mavts_controller.state_check.LoadStateCheck`: a non-finite orientation gives a NaN
+    matrix, a non-unit one the matrix of the quaternion as it is (|q|² times a rotation), which the
+    check rejects as ``not_rotation``.
+    """
+    o = message.pose.orientation
+    q = np.array([o.w, o.x, o.y, o.z], dtype=float)
+    norm = float(np.linalg.norm(q))
+    if not np.isfinite(norm):
+        R = np.full((3, 3), np.nan)
+    elif norm == 0.0:
+        R = np.zeros((3, 3))
+    else:
+        R = rotation_from_quaternion(q) * norm * norm
+    return (array3(message.pose.position), R, array3(message.linear_velocity), array3(message.angular_velocity),
+            time_to_seconds(message.header.stamp))
 
 
 def load_state_from_msg(message: LoadStateMsg) -> LoadState:
@@ -198,14 +219,24 @@ def _margin(name: str, value: float, unit: str) -> ConstraintMargin:
 
 
 def status_to_msg(stamp: Time, mode: CoreFlightMode, diagnostics: ControlDiagnostics | None, fallback: str,
-                  fallback_reason: str, solves: int, failures: int, feedback_time_s: float) -> ControllerStatus:
+                  fallback_reason: str, solves: int, failures: int, feedback_time_s: float,
+                  state_check: LoadStateCheck | None = None, state_rejection_reason: str = "",
+                  worker_restarts: int = 0) -> ControllerStatus:
     message = ControllerStatus(mode=FlightMode(mode=int(mode)), fallback=FALLBACK_CODES.get(fallback, 0),
                                fallback_reason=fallback_reason, mpc_solves=int(solves), mpc_failures=int(failures),
-                               feedback_time_s=float(feedback_time_s))
+                               feedback_time_s=float(feedback_time_s), mpc_worker_restarts=int(worker_restarts),
+                               state_rejection_reason=state_rejection_reason)
     message.header.stamp = stamp
+    if state_check is not None:
+        message.state_rejections = int(state_check.rejected_total)
+        message.state_rejections_in_row = int(state_check.consecutive_rejections)
     if diagnostics is None:
         return message
     d = diagnostics
+    message.inside_tube = bool(d.inside_tube)
+    message.position_tube_ratio = float(d.position_tube_ratio)
+    message.attitude_tube_ratio = float(d.attitude_tube_ratio)
+    message.guarantees_lost = list(d.guarantees_lost)
     message.solver_status = str(d.mpc_status)
     message.solve_success = bool(d.mpc_success)
     message.solve_time_s = float(d.mpc_solve_time_s)

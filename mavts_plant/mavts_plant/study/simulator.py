@@ -228,12 +228,15 @@ def start_disturbances(scenario: Scenario, n: int, seed: int) -> DisturbanceGene
 
 def simulate(airframe: Any, scenario: Scenario, settings: SimulationSettings, controller: Any | None = None,
              progress: Callable[[float, float], None] | None = None,
-             plant_cache: dict | None = None) -> SimulationResult:
+             plant_cache: dict | None = None,
+             wrap_disturbance: Callable[[DisturbanceGenerator], Any] | None = None) -> SimulationResult:
     """Run one closed loop.
 
     ``controller`` defaults to :func:`mavts_plant.study.controllers.build_controller` for
     ``settings.controller``; ``plant_cache`` (a dict owned by the caller) lets repeated
-    runs with the same airframe and plant settings reuse the built plant Function.
+    runs with the same airframe and plant settings reuse the built plant Function;
+    ``wrap_disturbance`` is given the run's seeded generator and returns what the loop
+    draws from instead (anything with ``at(t_s) -> DisturbanceSample``: a fault harness's gust).
     """
     realised = scenario.realise(settings.seed)
     plant = build_plant(airframe, scenario, settings, plant_cache)
@@ -260,6 +263,8 @@ def simulate(airframe: Any, scenario: Scenario, settings: SimulationSettings, co
             plant.reset(realised.initial_position_m, R0, np.zeros(3), np.zeros(3),
                         [np.asarray(c.rotation_cmd) for c in first.commands], thrusts)
     disturbance = start_disturbances(scenario, n, settings.seed)
+    if wrap_disturbance is not None:
+        disturbance = wrap_disturbance(disturbance)
 
     n_ticks = int(round(scenario.duration_s / settings.control_period_s))
     series = TimeSeries.allocate(n_ticks + 1, n)
