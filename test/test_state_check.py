@@ -76,3 +76,17 @@ def test_limits_are_checked() -> None:
     with pytest.raises(ValueError, match="state_check.max_age_s = -1.0 must be finite and > 0"):
         StateCheckLimits(max_age_s=-1.0)
     assert REASONS[0] == "non_finite"
+
+
+def test_the_fault_doc_states_the_thresholds_in_use() -> None:
+    from mavts_controller.mpc.worker import MAX_RESTARTS
+    from support.project import REPO
+
+    doc = " ".join((REPO / "mavts_bringup" / "docs" / "faults.md").read_text().split())
+    lim = StateCheckLimits()
+    assert "a_max = 2g" in doc and lim.max_accel_m_s2 == pytest.approx(2 * 9.81)
+    assert f"α_max = {lim.max_angular_accel_rad_s2:.0f} rad/s²" in doc
+    assert f"+ {lim.position_noise_m} m" in doc and f"+ {lim.attitude_noise_rad} rad" in doc
+    assert f"at most {lim.max_age_s} s old" in doc
+    assert f"{['', 'one', 'two', 'three', 'four'][lim.max_consecutive_rejections]} in a row" in doc
+    assert f"`MAX_RESTARTS` = {MAX_RESTARTS}" in doc

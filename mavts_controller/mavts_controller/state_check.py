@@ -50,9 +50,9 @@ class StateCheckLimits:
         sample may scatter about the motion bound [m, rad, m/s, rad/s]: 0.05 m, 0.05 rad, 0.5 m/s,
         0.5 rad/s, ten times the noise of a motion-capture or RTK-aided estimate, and a tenth of
         the position step (10 m) and attitude flip (π) the fault table injects.
-    max_age_s : a sample whose stamp is older than this on the receiver's clock is stale [s]. 0.05:
-        five samples of the 100 Hz state stream, half the controller's ``state_timeout_s`` (0.1 s),
-        so a delayed stream is rejected before it is declared lost.
+    max_age_s : a sample whose stamp is older than this on the receiver's clock is stale [s]. 0.1:
+        the controller node's ``state_timeout_s``, after which it would declare the state lost anyway;
+        a tighter bound rejected samples that a loaded 2-core machine delivered 50-60 ms late.
     max_consecutive_rejections : rejections in a row after which the stream counts as lost. 3:
         30 ms at 100 Hz, shorter than the vehicles' setpoint timeout, so the controller stops
         before a vehicle would act on a held command for long.
@@ -64,7 +64,7 @@ class StateCheckLimits:
     attitude_noise_rad: float = 0.05
     velocity_noise_m_s: float = 0.5
     rate_noise_rad_s: float = 0.5
-    max_age_s: float = 0.05
+    max_age_s: float = 0.1
     max_consecutive_rejections: int = 3
 
     def __post_init__(self) -> None:

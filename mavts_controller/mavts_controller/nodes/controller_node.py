@@ -166,10 +166,6 @@ class ControllerNode(Node):
         verdict = self._state_check.check(*load_sample_from_msg(message), now_s=self.get_clock().now().nanoseconds * 1e-9)
         if not verdict.accepted:
             self._rejection = f"{verdict.reason}: {verdict.detail}"
-            if verdict.lost:
-                self._fallback = "hold"
-                self._fallback_reason = (f"load/state rejected {verdict.consecutive_rejections} times in a row "
-                                         f"({self._rejection}): no setpoints (vehicle failsafe)")
             self.get_logger().warning(f"load/state rejected: {self._rejection}", throttle_duration_sec=1.0)
             return
         try:
@@ -285,8 +281,10 @@ class ControllerNode(Node):
     def _publish_status(self) -> None:
         if self._now_s() - self._state_time_s > self._state_timeout_s:
             self._fallback, self._fallback_reason = "hold", "no fresh load/state: no setpoints (vehicle failsafe)"
-            if self._state_check.consecutive_rejections:
-                self._fallback_reason += f"; last sample rejected ({self._rejection})"
+        in_row = self._state_check.consecutive_rejections
+        if in_row >= self._state_check.limits.max_consecutive_rejections:
+            self._fallback, self._fallback_reason = "hold", (
+                f"load/state rejected {in_row} times in a row ({self._rejection}): no setpoints (vehicle failsafe)")
         if not self._worker.alive:
             if self._worker.restart():
                 self._needs_reset = True  # the new worker starts again from the measured state
