@@ -63,3 +63,15 @@ def test_worker_restarts_are_bounded() -> None:
         assert worker.overruns == 0
     finally:
         worker.stop()
+
+
+@pytest.mark.ros
+def test_the_node_restarts_a_killed_worker(ros_env: dict[str, str], tmp_path: Path,
+                                           monkeypatch: pytest.MonkeyPatch) -> None:
+    pytest.importorskip("rclpy", reason="rclpy comes with the ROS environment (scripts/mavts test)")
+    for key, value in ros_env.items():
+        monkeypatch.setenv(key, value)
+    result = sim_worker.run_worker_killed_node(FaultContext(out_dir=tmp_path, seed=0))
+    assert result.injected and result.detected, result.detail
+    assert result.detection_time_s <= sim_worker.NODE_DETECTION_BOUND_S
+    assert result.behaviour_held and result.recovered, result.detail

@@ -155,6 +155,7 @@ CASES: tuple[FaultCase, ...] = (
               reaction=_FALLBACK, recovery=_SOLVER_RECOVERY,
               test="test/test_faults_solver.py::test_solver_faults_fall_back_and_recover", run=run_solver_overrun),
     sim_worker.CASE,
+    sim_worker.NODE_CASE,
     *sim_sensor.CASES,
     FaultCase(name="disturbance_gust_3x", category="disturbance",
               fault="a steady gust at 3x the disturbance bound on every load channel for 1 s (the run's "

@@ -47,8 +47,10 @@ def _stamp_s(stamp) -> float:
     return stamp.sec + 1e-9 * stamp.nanosec
 
 
-def drive(ctx: FaultContext, inject: Callable[[int, object], object | None], window_s: float) -> dict:
-    """Run the node, fly, and pass sample k of the window through ``inject(k, msg)`` (None: not sent)."""
+def drive(ctx: FaultContext, inject: Callable[[int, object], object | None] | None, window_s: float,
+          on_window: Callable[[subprocess.Popen], None] | None = None) -> dict:
+    """Run the node, fly, and pass sample k of the window through ``inject(k, msg)`` (None: not sent);
+    ``on_window(process)`` is called once as the window opens (e.g. to signal one of the node's processes)."""
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
@@ -85,7 +87,7 @@ def drive(ctx: FaultContext, inject: Callable[[int, object], object | None], win
                 message.header.stamp = node.get_clock().now().to_msg()
                 message.pose.orientation.w = 1.0
                 window = seen["window"]
-                if window is not None and window[0] <= now() < window[0] + window_s:
+                if inject is not None and window is not None and window[0] <= now() < window[0] + window_s:
                     k = window[1]
                     window[1] += 1
                     message = inject(k, message)
@@ -107,6 +109,8 @@ def drive(ctx: FaultContext, inject: Callable[[int, object], object | None], win
             _spin(executor, lambda: any(m.solve_success for _, m in seen["status"]), 20.0)
             _spin(executor, lambda: False, FLY_BEFORE_S)
             seen["window"] = [now(), 0]
+            if on_window is not None:
+                on_window(process)
             _spin(executor, lambda: False, window_s + AFTER_S)
         finally:
             executor.shutdown()

@@ -1,18 +1,22 @@
-"""Fault row: the NMPC worker process is killed (SIGKILL) while the feedback runs on its plans.
+"""Fault rows: the NMPC worker process is killed (SIGKILL) while the feedback runs on its plans.
 
-The row plays the controller node's part without ROS: it owns an :class:`MpcWorker`, hands it the
-state at every MPC sample, adopts its plans into a feedback-side :class:`TubeMpcController` and runs the
-feedback at 100 Hz, with the node's supervision rule (a dead worker is restarted at once, at most
-``max_restarts`` times). The harness kills the worker by its pid from outside, as an OOM killer would.
+``solver_worker_killed`` plays the controller node's part without ROS: it owns an :class:`MpcWorker`,
+hands it the state at every MPC sample, adopts its plans into a feedback-side :class:`TubeMpcController`
+and runs the feedback at 100 Hz, with the node's supervision rule (a dead worker is restarted at once,
+at most ``max_restarts`` times). ``solver_worker_killed_node`` kills the worker of a running controller
+node, found among the node's child processes in ``/proc``, and judges from the node's topics. Both kill
+by pid from outside, as an OOM killer would.
 """
 from __future__ import annotations
 
 import os
 import signal
 import time
+from pathlib import Path
 
 import numpy as np
 
+from mavts_bringup.faults import sim_sensor
 from mavts_bringup.faults.model import FaultCase, FaultContext, FaultResult
 from mavts_bringup.faults.sim_harness import Tick, setpoints_in_bounds
 from mavts_controller.controller_setup import ControllerSpec, build_tube_mpc
@@ -116,3 +120,69 @@ CASE = FaultCase(
              "finite and in bounds; restarts used up: the node holds (no new plans, status hold)",
     recovery="the restarted worker's plans are adopted again within 20 s (its build from the solver cache)",
     test="test/test_faults_solver.py::test_a_killed_worker_is_restarted", run=run_worker_killed)
+
+
+def worker_pid_of(parent_pid: int) -> int:
+    """The NMPC worker among ``parent_pid``'s children (a multiprocessing spawn child; not its resource tracker)."""
+    children: list[int] = []
+    for task in Path(f"/proc/{parent_pid}/task").iterdir():
+        children += [int(pid) for pid in (task / "children").read_text().split()]
+    for pid in children:
+        try:
+            command = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ")
+        except OSError:
+            continue
+        if b"spawn_main" in command:
+            return pid
+    raise RuntimeError(f"no NMPC worker among the children {children} of the controller (pid {parent_pid})")
+
+
+NODE_WINDOW_S = RECOVERY_BOUND_S + 2.0
+
+
+def run_worker_killed_node(ctx: FaultContext) -> FaultResult:
+    from mavts_msgs.msg import ControllerStatus
+
+    killed: dict = {}
+
+    def kill(process) -> None:
+        killed["pid"] = worker_pid_of(process.pid)
+        os.kill(killed["pid"], signal.SIGKILL)
+        killed["t"] = time.monotonic()
+
+    seen = sim_sensor.drive(ctx, None, NODE_WINDOW_S, on_window=kill)
+    t_kill = killed.get("t")
+    status = [(t, m) for t, m in seen["status"] if t_kill is not None and t >= t_kill]
+    report = next(((t, m) for t, m in status if m.mpc_worker_restarts >= 1), None)
+    detection = None if report is None else report[0] - t_kill
+    rebuilding = [m for _, m in status if "being rebuilt" in m.fallback_reason]
+    solves_at_kill = status[0][1].mpc_solves if status else 0
+    back = next(((t, m) for t, m in status if m.mpc_worker_restarts >= 1 and m.mpc_solves > solves_at_kill + 3
+                 and m.fallback == ControllerStatus.FALLBACK_NONE), None)
+    recovery = None if back is None else back[0] - t_kill
+    times = [t for t, _ in seen["setpoints"] if t_kill is not None and t >= t_kill and (back is None or t <= back[0])]
+    gap = max(np.diff([t_kill, *times]), default=np.inf) if t_kill is not None and times else np.inf
+    restarts = max((m.mpc_worker_restarts for _, m in status), default=0)
+    detail = (f"worker pid {killed.get('pid')} killed; status showed the restart after "
+              f"{'-' if detection is None else f'{detection:.2f}'} s ({len(rebuilding)} statuses 'being rebuilt'), "
+              f"NMPC plans again {'-' if recovery is None else f'{recovery:.2f}'} s after the kill; longest "
+              f"setpoint gap meanwhile {gap * 1e3:.0f} ms; restarts {restarts}")
+    return FaultResult(name="solver_worker_killed_node", category="solver", injected=t_kill is not None,
+                       detected=detection is not None and detection <= NODE_DETECTION_BOUND_S,
+                       detection_time_s=detection,
+                       behaviour_held=bool(rebuilding) and gap <= MAX_FEEDBACK_GAP_S and restarts == 1,
+                       recovered=recovery is not None and recovery <= RECOVERY_BOUND_S, detail=detail, seed=ctx.seed)
+
+
+NODE_DETECTION_BOUND_S = 0.25
+"""The node checks its worker at each status (10 Hz) and publishes the restart in that status: one period
+plus transport, with a loaded machine's scheduling."""
+
+NODE_CASE = FaultCase(
+    name="solver_worker_killed_node", category="solver",
+    fault="SIGKILL to the running controller node's NMPC worker (its spawn child, found in /proc)",
+    detection="ControllerStatus.mpc_worker_restarts = 1 within 0.25 s (the node checks at each status)",
+    reaction="restart at once; status shifted_previous 'being rebuilt' while the new worker builds; setpoints "
+             "continue on the last plan, then the terminal laws (no gap > 0.1 s)",
+    recovery="NMPC plans again (fallback none, solves counting) within 20 s",
+    test="test/test_faults_solver.py::test_the_node_restarts_a_killed_worker", run=run_worker_killed_node, where="hil")

@@ -161,9 +161,9 @@ class MpcWorker:
         return self._process.pid
 
     def submit(self, request: MpcRequest) -> bool:
-        """Hand a sample to the worker; False while it is building (not ready) or, an overrun, while
-        the previous sample is still solving."""
-        if not self.ready:
+        """Hand a sample to the worker; False while it is building (not ready) or dead or, an overrun,
+        while the previous sample is still solving."""
+        if not self.ready or not self._process.is_alive():
             return False
         if self.in_flight:
             self.overruns += 1
