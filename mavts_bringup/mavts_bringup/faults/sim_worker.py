@@ -41,6 +41,17 @@ MAX_FEEDBACK_GAP_S = 0.1
 ``state_timeout_s`` (0.1 s), the time after which the vehicles would be left without fresh setpoints."""
 
 
+def longest_gap_s(start_s: float | None, times_s: list[float]) -> float:
+    """Longest interval [s] from ``start_s`` through ``times_s`` (inf without a start or any time)."""
+    if start_s is None or not times_s:
+        return float("inf")
+    return float(np.max(np.diff([start_s, *times_s])))
+
+
+def _s(value: float | None, spec: str = ".2f") -> str:
+    return "-" if value is None else format(value, spec)
+
+
 def supervise(worker: MpcWorker, controller, state: LoadState, reference: LoadReference, run_s: float,
               kill_at_s: float | None) -> dict:
     """Run the owner's loop for ``run_s`` [s] (wall clock); kill the worker at ``kill_at_s``; return what it saw."""
@@ -97,13 +108,12 @@ def run_worker_killed(ctx: FaultContext) -> FaultResult:
     in_bounds, why = setpoints_in_bounds(seen["ticks"], float(controller.airframe.vehicle.max_thrust_N))
     detection = None if detected is None or killed is None else detected - killed
     recovery = None if replan is None or killed is None else replan - killed
-    times = [killed] + [t.t_s for t in outage] + ([replan] if replan is not None else [])
-    gap = max(np.diff(times), default=np.inf) if killed is not None else np.inf
+    gap = longest_gap_s(killed, [t.t_s for t in outage] + ([replan] if replan is not None else []))
     fed = gap <= MAX_FEEDBACK_GAP_S
-    detail = (f"worker pid {first_pid} killed; seen dead after {'-' if detection is None else f'{detection:.3f}'} s, "
-              f"restarted (pid {worker.pid}, restart {worker.restarts} of {worker.max_restarts}); first plan "
-              f"{'-' if recovery is None else f'{recovery:.2f}'} s after the kill; feedback ticks in the outage "
-              f"{len(outage)}, longest gap {gap * 1e3:.0f} ms; setpoints {'finite and in bounds' if in_bounds else why}")
+    detail = (f"worker pid {first_pid} killed; seen dead after {_s(detection, '.3f')} s, restarted (pid "
+              f"{worker.pid}, restart {worker.restarts} of {worker.max_restarts}); first plan {_s(recovery)} s after "
+              f"the kill; feedback ticks in the outage {len(outage)}, longest gap {gap * 1e3:.0f} ms; setpoints "
+              f"{'finite and in bounds' if in_bounds else why}")
     return FaultResult(name="solver_worker_killed", category="solver", injected=killed is not None,
                        detected=detection is not None and detection <= DETECTION_BOUND_S,
                        detection_time_s=detection, behaviour_held=in_bounds and fed and worker.restarts == 1,
@@ -160,13 +170,12 @@ def run_worker_killed_node(ctx: FaultContext) -> FaultResult:
     back = next(((t, m) for t, m in status if m.mpc_worker_restarts >= 1 and m.mpc_solves > solves_at_kill + 3
                  and m.fallback == ControllerStatus.FALLBACK_NONE), None)
     recovery = None if back is None else back[0] - t_kill
-    times = [t for t, _ in seen["setpoints"] if t_kill is not None and t >= t_kill and (back is None or t <= back[0])]
-    gap = max(np.diff([t_kill, *times]), default=np.inf) if t_kill is not None and times else np.inf
+    gap = longest_gap_s(t_kill, [t for t, _ in seen["setpoints"]
+                                 if t_kill is not None and t >= t_kill and (back is None or t <= back[0])])
     restarts = max((m.mpc_worker_restarts for _, m in status), default=0)
-    detail = (f"worker pid {killed.get('pid')} killed; status showed the restart after "
-              f"{'-' if detection is None else f'{detection:.2f}'} s ({len(rebuilding)} statuses 'being rebuilt'), "
-              f"NMPC plans again {'-' if recovery is None else f'{recovery:.2f}'} s after the kill; longest "
-              f"setpoint gap meanwhile {gap * 1e3:.0f} ms; restarts {restarts}")
+    detail = (f"worker pid {killed.get('pid')} killed; status showed the restart after {_s(detection)} s "
+              f"({len(rebuilding)} statuses 'being rebuilt'), NMPC plans again {_s(recovery)} s after the kill; "
+              f"longest setpoint gap meanwhile {gap * 1e3:.0f} ms; restarts {restarts}")
     return FaultResult(name="solver_worker_killed_node", category="solver", injected=t_kill is not None,
                        detected=detection is not None and detection <= NODE_DETECTION_BOUND_S,
                        detection_time_s=detection,
