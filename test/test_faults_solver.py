@@ -75,3 +75,20 @@ def test_the_node_restarts_a_killed_worker(ros_env: dict[str, str], tmp_path: Pa
     assert result.injected and result.detected, result.detail
     assert result.detection_time_s <= sim_worker.NODE_DETECTION_BOUND_S
     assert result.behaviour_held and result.recovered, result.detail
+
+
+def test_the_terminal_continuation_of_an_outage_resumes_where_it_was() -> None:
+    """Past the plan's horizon (a dead worker) each tick continues the terminal-law nominal from its last
+    whole step; it is the nominal a from-scratch roll-out from x̄_N gives."""
+    from mavts_controller.controller_setup import build_tube_mpc
+    from mavts_controller.state import LoadReference, LoadState
+
+    ticking, fresh = build_tube_mpc(sim_worker.SPEC), build_tube_mpc(sim_worker.SPEC)
+    state = LoadState(sim_worker.HOVER_POSITION_M, np.eye(3), np.zeros(3), np.zeros(3))
+    reference = LoadReference(sim_worker.HOVER_POSITION_M + np.array([0.5, 0.0, 0.0]), np.eye(3))
+    ticking.solve_mpc(state, reference, 0.0)
+    for k in range(1, 500):
+        out = ticking.feedback(state, [], 0.01 * k)
+    fresh.adopt_plan(ticking.plan, reference)
+    np.testing.assert_allclose(out.nominal.position_m, fresh.feedback(state, [], 4.99).nominal.position_m, atol=1e-12)
+    assert np.linalg.norm(out.nominal.position_m - reference.position_m) < 0.5  # heading for the goal

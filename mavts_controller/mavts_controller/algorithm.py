@@ -112,6 +112,7 @@ class TubeMpcController:
         self._reference: LoadReference | None = None
         self._next_sample_s = -math.inf
         self._last_commands: tuple[float, list] | None = None
+        self._tail: tuple | None = None  # (plan, whole δt steps past its horizon, ζ̄, ū there)
 
     # ---------------------------------------------------------------- control
     @property
@@ -137,6 +138,7 @@ class TubeMpcController:
             self._reference = None
             self._next_sample_s = -math.inf
             self._last_commands = None
+            self._tail = None
         self.mpc.reset()
 
     def mpc_due(self, t_s: float) -> bool:
@@ -262,15 +264,25 @@ class TubeMpcController:
         j, ds = self._segment(plan, t_s)
         N = plan.inputs.shape[0]
         if j >= N:  # past the horizon (MPC late): follow the terminal law, δt steps
-            x = plan.states[N].copy()
             tail = max(0.0, float(t_s) - plan.t_s) - N * self.sample_s
             ref = plan.reference
-            u = self.mpc.terminal_input(x, ref.position_m, ref.rotation)
+            # Resume from the last whole δt step reached for this plan (the same steps as from
+            # x̄_N): from scratch, a tick's cost grew with the outage, ~1 ms per second of it.
+            done = self._tail
+            if done is not None and done[0] is plan and done[1] * self.sample_s <= tail + SAMPLE_TIME_TOLERANCE_S:
+                steps, x, u = done[1], done[2].copy(), done[3]
+            else:
+                steps, x = 0, plan.states[N].copy()
+                u = self.mpc.terminal_input(x, ref.position_m, ref.rotation)
+            tail -= steps * self.sample_s
             while tail > SAMPLE_TIME_TOLERANCE_S:
                 h = min(tail, self.sample_s)
                 x = self._flow(x, u, h)
                 tail -= h
                 u = self.mpc.terminal_input(x, ref.position_m, ref.rotation)
+                if h == self.sample_s:
+                    steps += 1
+                    self._tail = (plan, steps, np.array(x, dtype=float), u)
             return x, u
         u = plan.inputs[j]
         x = self._flow(plan.states[j], u, ds) if ds > 0.0 else plan.states[j].copy()
