@@ -239,12 +239,12 @@ CASES: tuple[FaultCase, ...] = (
               detection="rejected as non_finite on arrival; in controller/status within 0.15 s", reaction=_REACTION,
               recovery=_RECOVERY, test=_TEST, run=run_nan, where="hil"),
     FaultCase(name="sensor_step_10m", category="sensor", fault="20 load/state samples 10 m lower than the load",
-              detection="rejected as position_step (step > |v|dt + a_max dt^2/2 + 0.05 m) on arrival; in "
+              detection="rejected as position_step (step > ‖v‖dt + a_max dt²/2 + 0.05 m) on arrival; in "
                         "controller/status within 0.15 s", reaction=_REACTION, recovery=_RECOVERY, test=_TEST,
               run=run_step, where="hil"),
     FaultCase(name="sensor_attitude_flip", category="sensor",
               fault="20 load/state samples with the attitude turned by pi about the load's x axis",
-              detection="rejected as attitude_step (turn > |w|dt + alpha_max dt^2/2 + 0.05 rad); in "
+              detection="rejected as attitude_step (turn > ‖ω‖dt + α_max dt²/2 + 0.05 rad); in "
                         "controller/status within 0.15 s", reaction=_REACTION, recovery=_RECOVERY, test=_TEST,
               run=run_flip, where="hil"),
     FaultCase(name="sensor_stale", category="sensor",
