@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import os
+import signal
 import subprocess
 import time
 from collections.abc import Callable
@@ -117,11 +118,11 @@ def drive(ctx: FaultContext, inject: Callable[[int, object], object | None] | No
             node.destroy_node()
             rclpy.try_shutdown(context=context)
             if process.poll() is None:
-                os.killpg(process.pid, 2)
+                os.killpg(process.pid, signal.SIGINT)
                 try:
                     process.wait(timeout=10.0)
                 except subprocess.TimeoutExpired:
-                    os.killpg(process.pid, 9)
+                    os.killpg(process.pid, signal.SIGKILL)
                     process.wait(timeout=10.0)
     seen["window"] = (seen["window"][0], seen["window"][0] + window_s) if seen["window"] else None
     return seen

@@ -291,7 +291,8 @@ class ControllerNode(Node):
                 self.get_logger().error(f"the NMPC worker process died: restart {self._worker.restarts} of "
                                         f"{self._worker.max_restarts}, the feedback follows the last plan")
             else:
-                self._fallback, self._fallback_reason = "hold", "the NMPC worker process died; restarts used up"
+                self._fallback, self._fallback_reason = "hold", ("the NMPC worker process died; restarts used up"
+                                                                 + (f" ({self._worker.build_error})" if self._worker.build_error else ""))
         elif not self._worker.ready and self._fallback != "hold":
             self._fallback, self._fallback_reason = "shifted_previous", (
                 f"the NMPC worker died and is being rebuilt (restart {self._worker.restarts} of "
