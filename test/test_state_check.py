@@ -90,3 +90,9 @@ def test_the_fault_doc_states_the_thresholds_in_use() -> None:
     assert f"at most {lim.max_age_s} s old" in doc
     assert f"{['', 'one', 'two', 'three', 'four'][lim.max_consecutive_rejections]} in a row" in doc
     assert f"`MAX_RESTARTS` = {MAX_RESTARTS}" in doc
+
+
+def test_the_sensor_rows_count_the_loss_the_check_declares() -> None:
+    from mavts_bringup.faults import sim_sensor
+
+    assert sim_sensor.LOSS_REJECTIONS == StateCheckLimits().max_consecutive_rejections

@@ -24,8 +24,10 @@ START_TIMEOUT_S = 300.0
 FLY_BEFORE_S = 1.0
 AFTER_S = 1.5
 WINDOW_SAMPLES = 20
-"""Corrupt samples in a row (0.2 s): past ``max_consecutive_rejections`` (3) for longer than a status period
+"""Corrupt samples in a row (0.2 s at 100 Hz; fewer when the injector's timer is starved): past ``max_consecutive_rejections`` (3) for longer than a status period
 (0.1 s), so the loss is in at least one published status."""
+LOSS_REJECTIONS = 3
+"""``StateCheckLimits.max_consecutive_rejections``: the rejections that make the state count as lost."""
 DETECTION_BOUND_S = 0.15
 """The rejection is in the next ``controller/status`` (10 Hz): one status period plus transport."""
 RECOVERY_BOUND_S = 0.1
@@ -163,7 +165,9 @@ def _judge(name: str, ctx: FaultContext, seen: dict, reasons: tuple[str, ...], s
     recovery = after[0] - t1 if after else None
     final = status[-1][1] if status else None
     back_to_normal = final is not None and final.fallback != ControllerStatus.FALLBACK_HOLD
-    counted = final is not None and (stopped or final.state_rejections - rejections0 >= WINDOW_SAMPLES)
+    # At least enough rejections for the loss to count; not one per sample sent: the state topic keeps
+    # only the newest sample (depth 1), so a loaded machine drops some before the node reads them.
+    counted = final is not None and (stopped or final.state_rejections - rejections0 >= LOSS_REJECTIONS)
     held = used_corrupt == 0 and hold and counted
     detail = (f"{len(seen['sent'])} corrupt samples sent, {used_corrupt} used by a setpoint, "
               f"{len(during)} setpoints inside the window; status: "
@@ -236,15 +240,17 @@ _RECOVERY = "the next good sample gives setpoints again (within 0.1 s), the stat
 _TEST = "test/test_faults_sensor.py::test_sensor_faults_are_rejected_and_reported"
 
 CASES: tuple[FaultCase, ...] = (
-    FaultCase(name="sensor_nan", category="sensor", fault="20 load/state samples with NaN in the position",
+    FaultCase(name="sensor_nan", category="sensor",
+              fault="0.2 s of load/state samples (20 at 100 Hz) with NaN in the position",
               detection="rejected as non_finite on arrival; in controller/status within 0.15 s", reaction=_REACTION,
               recovery=_RECOVERY, test=_TEST, run=run_nan, where="hil"),
-    FaultCase(name="sensor_step_10m", category="sensor", fault="20 load/state samples 10 m lower than the load",
+    FaultCase(name="sensor_step_10m", category="sensor",
+              fault="0.2 s of load/state samples (20 at 100 Hz) 10 m lower than the load",
               detection="rejected as position_step (step > ‖v‖dt + a_max dt²/2 + 0.05 m) on arrival; in "
                         "controller/status within 0.15 s", reaction=_REACTION, recovery=_RECOVERY, test=_TEST,
               run=run_step, where="hil"),
     FaultCase(name="sensor_attitude_flip", category="sensor",
-              fault="20 load/state samples with the attitude turned by pi about the load's x axis",
+              fault="0.2 s of load/state samples (20 at 100 Hz) with the attitude turned by pi about the load's x axis",
               detection="rejected as attitude_step (turn > ‖ω‖dt + α_max dt²/2 + 0.05 rad); in "
                         "controller/status within 0.15 s", reaction=_REACTION, recovery=_RECOVERY, test=_TEST,
               run=run_flip, where="hil"),
