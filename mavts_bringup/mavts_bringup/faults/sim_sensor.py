@@ -24,7 +24,8 @@ START_TIMEOUT_S = 300.0
 FLY_BEFORE_S = 1.0
 AFTER_S = 1.5
 WINDOW_SAMPLES = 20
-"""Corrupt samples in a row (0.2 s at 100 Hz; fewer when the injector's timer is starved): past ``max_consecutive_rejections`` (3) for longer than a status period
+"""Corrupt samples in a row (0.2 s at 100 Hz; fewer when the injector's timer is starved): past
+``max_consecutive_rejections`` (3) for longer than a status period
 (0.1 s), so the loss is in at least one published status."""
 LOSS_REJECTIONS = 3
 """``StateCheckLimits.max_consecutive_rejections``: the rejections that make the state count as lost."""

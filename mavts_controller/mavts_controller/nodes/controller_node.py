@@ -163,7 +163,8 @@ class ControllerNode(Node):
         return time.monotonic() - self._t0
 
     def _on_state(self, message: LoadStateMsg) -> None:
-        verdict = self._state_check.check(*load_sample_from_msg(message), now_s=self.get_clock().now().nanoseconds * 1e-9)
+        now_s = self.get_clock().now().nanoseconds * 1e-9  # the clock the plant stamps its samples with
+        verdict = self._state_check.check(*load_sample_from_msg(message), now_s=now_s)
         if not verdict.accepted:
             self._rejection = f"{verdict.reason}: {verdict.detail}"
             self.get_logger().warning(f"load/state rejected: {self._rejection}", throttle_duration_sec=1.0)
@@ -291,8 +292,8 @@ class ControllerNode(Node):
                 self.get_logger().error(f"the NMPC worker process died: restart {self._worker.restarts} of "
                                         f"{self._worker.max_restarts}, the feedback follows the last plan")
             else:
-                self._fallback, self._fallback_reason = "hold", ("the NMPC worker process died; restarts used up"
-                                                                 + (f" ({self._worker.build_error})" if self._worker.build_error else ""))
+                why = f" ({self._worker.build_error})" if self._worker.build_error else ""
+                self._fallback, self._fallback_reason = "hold", f"the NMPC worker process died; restarts used up{why}"
         elif not self._worker.ready and self._fallback != "hold":
             self._fallback, self._fallback_reason = "shifted_previous", (
                 f"the NMPC worker died and is being rebuilt (restart {self._worker.restarts} of "
