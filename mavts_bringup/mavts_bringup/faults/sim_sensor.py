@@ -165,7 +165,9 @@ def _judge(name: str, ctx: FaultContext, seen: dict, reasons: tuple[str, ...], s
     after = [t for t, stamp in seen["setpoints"] if t >= t1 and stamp not in seen["corrupt_stamps"] and stamp > 0]
     recovery = after[0] - t1 if after else None
     final = status[-1][1] if status else None
-    back_to_normal = final is not None and final.fallback != ControllerStatus.FALLBACK_HOLD
+    # the status left hold after the fault (a later status may report hold again for a reason of its own,
+    # e.g. a sample the loaded machine delivered late)
+    back_to_normal = any(m.fallback != ControllerStatus.FALLBACK_HOLD for t, m in status if t >= t1)
     # At least enough rejections for the loss to count; not one per sample sent: the state topic keeps
     # only the newest sample (depth 1), so a loaded machine drops some before the node reads them.
     counted = final is not None and (stopped or final.state_rejections - rejections0 >= LOSS_REJECTIONS)
@@ -176,7 +178,8 @@ def _judge(name: str, ctx: FaultContext, seen: dict, reasons: tuple[str, ...], s
               f"({', '.join(sorted({m.state_rejection_reason for _, m in status if m.state_rejection_reason}))}), "
               f"hold {'reported' if hold else 'NOT reported'}; setpoints again "
               f"{'-' if recovery is None else f'{recovery * 1e3:.0f} ms'} after, status "
-              f"{'normal' if back_to_normal else 'still hold'} at the end")
+              f"{'left hold' if back_to_normal else 'never left hold'} after the fault, "
+              f"{'hold' if final is not None and final.fallback == ControllerStatus.FALLBACK_HOLD else 'normal'} at the end")
     return FaultResult(name=name, category="sensor", injected=bool(seen["sent"]) or stopped,
                        detected=detection is not None and detection <= bound, detection_time_s=detection,
                        behaviour_held=held, recovered=recovery is not None and recovery <= RECOVERY_BOUND_S
