@@ -19,3 +19,13 @@ bool allocation_feasible     # the commanded wrench allocated inside U_T
 ConstraintMargin[] margins   # current constraint margins
 builtin_interfaces/Time nominal_initialised  # when the nominal was last started from the measured load state (Algorithm 1's initialisation: the first plan after start-up or after IDLE); zero before
 uint32 nominal_initialisations               # nominals started from the measured state since this process started
+# Load-state plausibility check (mavts_controller.state_check): a rejected sample reaches neither the MPC nor the feedback
+uint32 state_rejections          # load/state samples rejected since start
+uint32 state_rejections_in_row   # consecutive rejections now (0: the last sample was accepted)
+string state_rejection_reason    # reason of the last rejection (state_check.REASONS; empty before the first)
+# Tube of Prop. 2: tracking error over its radius (> 1: outside) and what is then no longer guaranteed
+bool inside_tube                 # every tracking error within its radius
+float64 position_tube_ratio      # ||p0 - p_bar|| / position tube radius
+float64 attitude_tube_ratio      # ||e_R|| / attitude tube radius
+string[] guarantees_lost         # constraints not guaranteed while outside the tube (ControlDiagnostics.guarantees_lost)
+uint32 mpc_worker_restarts       # restarts of the NMPC worker process since start
