@@ -17,6 +17,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from mavts_bringup.faults.hil_support import spin_until
 from mavts_bringup.faults.model import FaultCase, FaultContext, FaultResult
 
 PERIOD_S = 0.01
@@ -102,7 +103,7 @@ def drive(ctx: FaultContext, inject: Callable[[int, object], object | None] | No
                 state_pub.publish(message)
 
             node.create_timer(PERIOD_S, publish)
-            if not _spin(executor, lambda: bool(seen["status"]) or process.poll() is not None, START_TIMEOUT_S) \
+            if not spin_until(executor, lambda: bool(seen["status"]) or process.poll() is not None, START_TIMEOUT_S) \
                     or process.poll() is not None:
                 raise RuntimeError(f"the controller node did not start (log {ctx.out_dir / 'controller.log'})")
             reference = LoadReference(mode=FlightMode(mode=FlightMode.TAKEOFF))
@@ -110,12 +111,12 @@ def drive(ctx: FaultContext, inject: Callable[[int, object], object | None] | No
             reference.target_pose.position.z = -2.0
             reference.target_pose.orientation.w = 1.0
             ref_pub.publish(reference)
-            _spin(executor, lambda: any(m.solve_success for _, m in seen["status"]), 20.0)
-            _spin(executor, lambda: False, FLY_BEFORE_S)
+            spin_until(executor, lambda: any(m.solve_success for _, m in seen["status"]), 20.0)
+            spin_until(executor, lambda: False, FLY_BEFORE_S)
             seen["window"] = [now(), 0]
             if on_window is not None:
                 on_window(process)
-            _spin(executor, lambda: False, window_s + AFTER_S)
+            spin_until(executor, lambda: False, window_s + AFTER_S)
         finally:
             executor.shutdown()
             node.destroy_node()
@@ -129,15 +130,6 @@ def drive(ctx: FaultContext, inject: Callable[[int, object], object | None] | No
                     process.wait(timeout=10.0)
     seen["window"] = (seen["window"][0], seen["window"][0] + window_s) if seen["window"] else None
     return seen
-
-
-def _spin(executor, done: Callable[[], bool], timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if done():
-            return True
-        executor.spin_once(timeout_sec=0.01)
-    return done()
 
 
 def _judge(name: str, ctx: FaultContext, seen: dict, reasons: tuple[str, ...], stopped: bool = False) -> FaultResult:
