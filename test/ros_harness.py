@@ -3,58 +3,32 @@
 The client gets its own rclpy Context bound to the same private ROS_DOMAIN_ID
 as the process under test, so tests never see each other's traffic, and
 discovery stays on loopback (conftest sets ROS_AUTOMATIC_DISCOVERY_RANGE).
+
+Importing this module skips the importing test module where rclpy is missing
+(pytest outside ``scripts/mavts test``); import it before any other ROS module.
 """
 from __future__ import annotations
 
-import os
-import signal
 import subprocess
 import time
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import NamedTuple
 
-import rclpy
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
+import pytest
 
-STOP_TIMEOUT_S = 10.0
+rclpy = pytest.importorskip("rclpy", reason="rclpy comes with the ROS environment (scripts/mavts test)")
 
-
-def installed_executable(env: dict[str, str], package: str, executable: str) -> str:
-    """Path of ``lib/<package>/<executable>`` over AMENT_PREFIX_PATH, as ``ros2 run`` finds it."""
-    for prefix in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
-        candidate = Path(prefix) / "lib" / package / executable
-        if prefix and candidate.is_file() and os.access(candidate, os.X_OK):
-            return str(candidate)
-    raise AssertionError(f"{package}/{executable} is not installed under AMENT_PREFIX_PATH (run scripts/mavts setup)")
-
-
-def stop_process_group(process: subprocess.Popen) -> None:
-    """SIGINT the process's group (started with ``start_new_session``), then SIGKILL it if it lingers."""
-    if process.poll() is None:
-        os.killpg(process.pid, signal.SIGINT)
-        try:
-            process.wait(timeout=STOP_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            os.killpg(process.pid, signal.SIGKILL)
-            process.wait(timeout=STOP_TIMEOUT_S)
-
-
-@contextmanager
-def node_process(command: list[str], env: dict[str, str], log_path: Path) -> Iterator[subprocess.Popen]:
-    """Start ``command`` (a node) with its output in ``log_path``; SIGINT then kill on exit."""
-    with open(log_path, "w", encoding="utf-8") as log:
-        process = subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
-        try:
-            yield process
-        finally:
-            stop_process_group(process)
+from rclpy.context import Context  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from support.processes import installed_executable, log_tail, logged_process  # noqa: E402
 
 
 @contextmanager
 def client_node(name: str, domain_id: int) -> Iterator[tuple[Node, SingleThreadedExecutor]]:
+    """An rclpy node with its own context and executor on ``domain_id``, shut down on exit."""
     context = Context()
     rclpy.init(context=context, domain_id=domain_id)
     node = rclpy.create_node(name, context=context)
@@ -69,9 +43,47 @@ def client_node(name: str, domain_id: int) -> Iterator[tuple[Node, SingleThreade
 
 
 def spin_until(executor: SingleThreadedExecutor, done: Callable[[], bool], timeout_s: float) -> bool:
+    """Spin until ``done()`` is true or ``timeout_s`` [s] has passed; the last ``done()``."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if done():
             return True
         executor.spin_once(timeout_sec=0.05)
     return done()
+
+
+def ros_args(namespace: str | None = None, parameters: Mapping[str, str] | None = None) -> list[str]:
+    """``--ros-args`` with a namespace remapping and ``-p name:=value`` for each parameter."""
+    args = ["--ros-args"]
+    if namespace is not None:
+        args += ["-r", f"__ns:={namespace}"]
+    for name, value in (parameters or {}).items():
+        args += ["-p", f"{name}:={value}"]
+    return args
+
+
+class RunningNode(NamedTuple):
+    """An installed executable running as a process, and the test's client node that talks to it."""
+
+    process: subprocess.Popen
+    log: Path
+    node: Node
+    executor: SingleThreadedExecutor
+
+    def log_tail(self) -> str:
+        """The end of the process's output, for assertion messages."""
+        return log_tail(self.log)
+
+
+@contextmanager
+def node_under_test(ros_env: dict[str, str], tmp_path: Path, package: str, executable: str, namespace: str,
+                    parameters: Mapping[str, str] | None = None) -> Iterator[RunningNode]:
+    """Run ``ros2 run package executable`` in ``namespace`` with a client node on the same private domain.
+
+    The process's output goes to ``tmp_path/<executable>.log``; it is stopped (SIGINT, then SIGKILL) on exit.
+    """
+    command = [installed_executable(ros_env, package, executable), *ros_args(namespace, parameters)]
+    log = tmp_path / f"{executable}.log"
+    with logged_process(command, ros_env, log) as process, \
+            client_node(f"{executable}_test_client", int(ros_env["ROS_DOMAIN_ID"])) as (node, executor):
+        yield RunningNode(process, log, node, executor)

@@ -14,7 +14,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from mavts_controller.airframe import load_airframe
 from mavts_controller.algorithm import TubeMpcController
 from mavts_controller.mpc.configure import mpc_config
 from mavts_controller.mpc.solver import BackendResult
@@ -29,17 +28,12 @@ RUN_S = 12.0  # the nominal reaches the goal in about 7 s
 
 
 @pytest.fixture(scope="module")
-def airframe():
-    return load_airframe("paper_6quad")
-
-
-@pytest.fixture(scope="module")
-def controller(airframe) -> TubeMpcController:
+def controller(paper_airframe) -> TubeMpcController:
     # budget = inf: a loaded CI machine must not turn the test into a timing test
     scenario = paper_scenario(1)
-    return TubeMpcController(airframe, [Obstacle(scenario.obstacle_centre_m,
+    return TubeMpcController(paper_airframe, [Obstacle(scenario.obstacle_centre_m,
                                                  scenario.obstacle_radius_m)],
-                             mpc_config(airframe, time_budget_s=math.inf))
+                             mpc_config(paper_airframe, time_budget_s=math.inf))
 
 
 def use_scenario(controller: TubeMpcController, seed: int):
@@ -199,16 +193,16 @@ def test_bench_cli_writes_the_figures(tmp_path: Path) -> None:
     assert err.value.code == 2
 
 
-def test_mpc_section_keys_are_checked(airframe) -> None:
+def test_mpc_section_keys_are_checked(paper_airframe) -> None:
     from mavts_controller.airframe import MpcSettings
     from mavts_controller.mpc.configure import mpc_weights
-    bad_opts = replace(airframe, mpc=MpcSettings(0.7, 0.1, {}, {"tilt_margn": 0.01}))
+    bad_opts = replace(paper_airframe, mpc=MpcSettings(0.7, 0.1, {}, {"tilt_margn": 0.01}))
     with pytest.raises(ValueError, match="tilt_margn"):
         mpc_config(bad_opts)
-    bad_weights = replace(airframe, mpc=MpcSettings(0.7, 0.1, {"position": 1.0}, {}))
+    bad_weights = replace(paper_airframe, mpc=MpcSettings(0.7, 0.1, {"position": 1.0}, {}))
     with pytest.raises(ValueError, match="position"):
         mpc_weights(bad_weights)
-    cfg = mpc_config(airframe)
+    cfg = mpc_config(paper_airframe)
     assert cfg.horizon_steps == 7 and cfg.sample_s == 0.1 and cfg.solver == "sqp_hpipm"
 
 

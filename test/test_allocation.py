@@ -3,7 +3,6 @@ import math
 
 import numpy as np
 import pytest
-from mavts_controller.airframe import build_system_model, load_airframe
 from mavts_controller.allocation import Allocator, allocate, thrust_set_violation, vehicle_commands
 from mavts_controller.so3 import exp_so3, log_so3
 
@@ -11,10 +10,8 @@ SEED = 41
 
 
 @pytest.fixture(scope="module")
-def six():
-    a = load_airframe("paper_6quad")
-    m = build_system_model(a)
-    return a, m, Allocator(m, a)
+def six(paper_airframe, paper_model):
+    return paper_airframe, paper_model, Allocator(paper_model, paper_airframe)
 
 
 def test_min_norm_path_is_exact_and_minimal(six):

@@ -1,7 +1,6 @@
 """Inner loop (22)-(26): convergence from 170 deg, disturbance rejection, CasADi twin."""
 import numpy as np
 import pytest
-from mavts_controller.airframe import load_airframe
 from mavts_controller.attitude_control import AdaptiveAttitudeController, attitude_law, attitude_law_casadi
 from mavts_controller.so3 import exp_so3, rotation_angle
 from mavts_controller.state import VehicleCommand
@@ -28,8 +27,8 @@ def _simulate(R0, w0, command_fn, t_end_s, disturbance_fn, airframe):
     return np.array(log), ctrl
 
 
-def test_converges_from_170_degrees():
-    a = load_airframe("paper_6quad")
+def test_converges_from_170_degrees(paper_airframe):
+    a = paper_airframe
     R_d = exp_so3([0.1, -0.2, 0.3])
     R0 = R_d @ exp_so3(np.deg2rad(170.0) * np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0))
     cmd = VehicleCommand(R_d, np.zeros(3), 10.0)
@@ -41,8 +40,8 @@ def test_converges_from_170_degrees():
     assert np.all(np.diff(psi) < 1e-6)
 
 
-def test_rejects_bounded_disturbance_and_adapts():
-    a = load_airframe("paper_6quad")
+def test_rejects_bounded_disturbance_and_adapts(paper_airframe):
+    a = paper_airframe
     rng = np.random.default_rng(SEED)
     b_a = a.disturbance_bounds.b_a_rad_s2
     # Piecewise-constant U(-1, 1) per component, redrawn every 50 ms, plus a constant bias.
@@ -68,8 +67,8 @@ def test_rejects_bounded_disturbance_and_adapts():
     assert np.max(log2[log2[:, 0] > 3.0, 1]) > np.max(late[:, 1])
 
 
-def test_casadi_twin_equals_numpy_law():
-    a = load_airframe("paper_6quad")
+def test_casadi_twin_equals_numpy_law(paper_airframe):
+    a = paper_airframe
     f = attitude_law_casadi(a.vehicle.inertia_kg_m2, a.attitude_gains)
     rng = np.random.default_rng(SEED)
     for _ in range(5):
@@ -82,8 +81,8 @@ def test_casadi_twin_equals_numpy_law():
         assert float(bdot) == pytest.approx(ref.b_a_hat_dot, rel=1e-12)
 
 
-def test_reset_and_bad_input():
-    a = load_airframe("paper_6quad")
+def test_reset_and_bad_input(paper_airframe):
+    a = paper_airframe
     ctrl = AdaptiveAttitudeController(a.vehicle.inertia_kg_m2, a.attitude_gains)
     cmd = VehicleCommand(exp_so3([0.5, 0, 0]), np.zeros(3), 5.0)
     ctrl.update(np.eye(3), np.array([1.0, 0, 0]), cmd, 0.01)

@@ -3,10 +3,10 @@ import math
 
 import numpy as np
 import pytest
-from mavts_controller.airframe import load_airframe
 from mavts_controller.baseline import BaselineController, BaselineGains
 from mavts_controller.so3 import attitude_error, exp_so3
 from mavts_controller.state import LoadReference, LoadState
+from support.paper import PAPER_GOAL_ROTATION
 
 DT_S = 0.02
 E3 = np.array([0.0, 0.0, 1.0])
@@ -29,12 +29,12 @@ def _run(ctrl, p0, R0, goal, t_end_s, disturbance=None):
     return np.array(log), out
 
 
-def test_reaches_goal_straight_through_the_obstacle():
-    a = load_airframe("paper_6quad")
+def test_reaches_goal_straight_through_the_obstacle(paper_airframe):
+    a = paper_airframe
     ctrl = BaselineController(a)
     p0 = np.array([2.5, 0.5, 10.5])
     R0 = exp_so3(0.4 * np.array([1.0, 1.0, 0.0]))
-    goal = LoadReference(np.zeros(3), exp_so3(-0.6 * np.array([1.0, 1.0, 0.0]) / math.sqrt(2.0)))
+    goal = LoadReference(np.zeros(3), PAPER_GOAL_ROTATION)
     rng = np.random.default_rng(61)
     draws = rng.uniform(-1, 1, size=(4000, 6))
     log, out = _run(ctrl, p0, R0, goal, 25.0, lambda t: (draws[int(t / 0.1), :3], draws[int(t / 0.1), 3:]))
@@ -50,9 +50,8 @@ def test_reaches_goal_straight_through_the_obstacle():
     assert math.isnan(out.diagnostics.mpc_t_s) and out.tube is None
 
 
-def test_wrench_law_signs():
-    a = load_airframe("prototype_3quad")
-    ctrl = BaselineController(a)
+def test_wrench_law_signs(prototype_airframe):
+    ctrl = BaselineController(prototype_airframe)
     goal = LoadReference(np.zeros(3), np.eye(3))
     F, tau = ctrl.wrench(LoadState(np.zeros(3), np.eye(3), np.zeros(3), np.zeros(3)), goal)
     np.testing.assert_allclose(F, -ctrl.model.weight_N * E3, atol=1e-12)  # hover

@@ -2,15 +2,10 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 from mavts_plant.study.campaign import format_table, parse_sweep, parse_taus, summarise
-from support.project import source_env
-
-REPO = Path(__file__).resolve().parents[1]
+from support.project import run_module
 
 
 def _metrics(seed, stable=True, fulfilled=True, clearance=0.5, ratio=0.4, pos=0.05, att=0.02, tilt=0.01):
@@ -50,9 +45,7 @@ def test_tau_and_sweep_parsing():
 
 
 def _run(args, tmp_path):
-    env = source_env()
-    return subprocess.run([sys.executable, "-m", "mavts_plant.study.campaign", *args], capture_output=True, text=True,
-                          env=env, cwd=REPO, timeout=600)
+    return run_module("mavts_plant.study.campaign", *args, timeout_s=600)
 
 
 @pytest.mark.parametrize("extra, message", [
@@ -69,6 +62,7 @@ def test_campaign_bad_input_exits_2_and_writes_nothing(tmp_path, extra, message)
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_small_parallel_campaign_writes_summary_rows(tmp_path):
     """Two trials on two spawned workers, the short scenario at T_a = 0.021 s: real runs, real rows."""
     out = tmp_path / "camp"

@@ -5,15 +5,11 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pytest
 
-pytestmark = pytest.mark.ros
-rclpy = pytest.importorskip("rclpy", reason="rclpy comes with the ROS environment (scripts/mavts test)")
+from ros_harness import node_under_test, spin_until  # first: skips this module where rclpy is missing
+from mavts_controller.nodes.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS
 
-from mavts_controller.nodes.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS  # noqa: E402
-from ros_harness import client_node, installed_executable, node_process, spin_until  # noqa: E402
-
-from mavts_msgs.msg import (  # noqa: E402
+from mavts_msgs.msg import (
     ControllerStatus,
     FlightMode,
     LoadReference,
@@ -43,11 +39,8 @@ def reference(mode: int, z_m: float, tilt_rad: float = 0.0) -> LoadReference:
 
 
 def test_controller_contract(ros_env: dict[str, str], tmp_path: Path) -> None:
-    command = [installed_executable(ros_env, "mavts_controller", "controller"), "--ros-args", "-r", "__ns:=/c",
-               "-p", "tilt_cos_min:=0.95", "-p", "tilt_cos_max:=1.0"]
-    log = tmp_path / "controller.log"
-    with node_process(command, ros_env, log) as process, \
-            client_node("controller_test_client", int(ros_env["ROS_DOMAIN_ID"])) as (node, executor):
+    with node_under_test(ros_env, tmp_path, "mavts_controller", "controller", "/c",
+                         {"tilt_cos_min": "0.95", "tilt_cos_max": "1.0"}) as (process, log, node, executor):
         setpoints: list[tuple[float, VehicleSetpointArray]] = []
         status: list[ControllerStatus] = []
         nominal: list[NominalTrajectory] = []

@@ -1,8 +1,6 @@
 """Decision logic: mode machine, goal validation, joystick (ROS-free)."""
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 from mavts_controller.decision import (
@@ -16,9 +14,8 @@ from mavts_controller.decision import (
 )
 from mavts_controller.so3 import exp_so3, quaternion_from_rotation
 from mavts_controller.state import LoadState
+from support.paper import PAPER_GOAL_ROTATION
 
-# Paper 5.1.1 goal attitude: exp(-0.6 (1/sqrt2, 1/sqrt2, 0)^), e3'Re3 = cos 0.6 = 0.825.
-PAPER_GOAL_ROTATION = exp_so3(-0.6 * np.array([1.0, 1.0, 0.0]) / math.sqrt(2.0))
 LIMITS = DecisionLimits(obstacles=(Obstacle(center_m=(1.0, 0.0, 5.0), radius_m=1.5),), obstacle_margin_m=0.3)
 
 

@@ -1,34 +1,28 @@
 """The decision node as a process: its contract over topics and the set_mode service."""
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
-import numpy as np
 import pytest
+from ros_harness import node_under_test, ros_args, spin_until  # first: skips this module where rclpy is missing
+from geometry_msgs.msg import PoseStamped
+from mavts_controller.nodes.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS, OPERATOR_QOS
+from mavts_controller.so3 import quaternion_from_rotation
+from std_msgs.msg import String
+from support.paper import PAPER_GOAL_ROTATION
+from support.processes import installed_executable, logged_process
 
-pytestmark = pytest.mark.ros
-
-rclpy = pytest.importorskip("rclpy", reason="rclpy comes with the ROS environment (scripts/mavts test)")
-
-from geometry_msgs.msg import PoseStamped  # noqa: E402
-from mavts_controller.nodes.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS, OPERATOR_QOS  # noqa: E402
-from mavts_controller.so3 import exp_so3, quaternion_from_rotation  # noqa: E402
-from ros_harness import client_node, installed_executable, node_process, spin_until  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
-
-from mavts_msgs.msg import FlightMode, LoadReference, LoadState  # noqa: E402
-from mavts_msgs.srv import SetMode  # noqa: E402
+from mavts_msgs.msg import FlightMode, LoadReference, LoadState
+from mavts_msgs.srv import SetMode
 
 TIMEOUT_S = 20.0
-GOAL_ROTATION = exp_so3(-0.6 * np.array([1.0, 1.0, 0.0]) / math.sqrt(2.0))
 
 
 def load_state(z_m: float) -> LoadState:
     message = LoadState()
     message.header.frame_id = "world"
     message.pose.position.z = z_m
-    w, x, y, z = quaternion_from_rotation(GOAL_ROTATION)
+    w, x, y, z = quaternion_from_rotation(PAPER_GOAL_ROTATION)
     message.pose.orientation.w, message.pose.orientation.x = float(w), float(x)
     message.pose.orientation.y, message.pose.orientation.z = float(y), float(z)
     return message
@@ -44,9 +38,8 @@ def goal(x_m: float, y_m: float, z_m: float, q_wxyz: tuple[float, float, float, 
 
 
 def test_decision_refuses_bad_goals_and_illegal_transitions(ros_env: dict[str, str], tmp_path: Path) -> None:
-    command = [installed_executable(ros_env, "mavts_controller", "decision"), "--ros-args", "-r", "__ns:=/t", "-p", "obstacles:=[1.0, 0.0, 5.0, 1.5]"]
-    with node_process(command, ros_env, tmp_path / "decision.log") as process, \
-            client_node("decision_test_client", int(ros_env["ROS_DOMAIN_ID"])) as (node, executor):
+    with node_under_test(ros_env, tmp_path, "mavts_controller", "decision", "/t",
+                         {"obstacles": "[1.0, 0.0, 5.0, 1.5]"}) as (process, log, node, executor):
         references: list[LoadReference] = []
         events: list[str] = []
         node.create_subscription(LoadReference, "/t/reference", references.append, COMMAND_QOS)
@@ -54,7 +47,7 @@ def test_decision_refuses_bad_goals_and_illegal_transitions(ros_env: dict[str, s
         state_pub = node.create_publisher(LoadState, "/t/load/state", CONTROL_QOS)
         goal_pub = node.create_publisher(PoseStamped, "/t/goal_pose", OPERATOR_QOS)
         client = node.create_client(SetMode, "/t/set_mode")
-        assert spin_until(executor, client.service_is_ready, TIMEOUT_S), (tmp_path / "decision.log").read_text()
+        assert spin_until(executor, client.service_is_ready, TIMEOUT_S), log.read_text()
 
         def call(mode: int) -> SetMode.Response:
             future = client.call_async(SetMode.Request(mode=FlightMode(mode=mode)))
@@ -73,7 +66,7 @@ def test_decision_refuses_bad_goals_and_illegal_transitions(ros_env: dict[str, s
         taken = call(FlightMode.TAKEOFF)
         assert taken.success and taken.mode.mode == FlightMode.TAKEOFF
 
-        w, x, y, z = (float(v) for v in quaternion_from_rotation(GOAL_ROTATION))
+        w, x, y, z = (float(v) for v in quaternion_from_rotation(PAPER_GOAL_ROTATION))
         goal_pub.publish(goal(1.0, 0.0, 5.5, (w, x, y, z)))            # inside the obstacle
         goal_pub.publish(goal(0.0, 0.0, 0.0, (1.0, 0.0, 0.0, 0.0)))    # level: outside the tilt band
         goal_pub.publish(goal(float("nan"), 0.0, 0.0, (w, x, y, z)))   # NaN position
@@ -96,8 +89,9 @@ def test_decision_refuses_bad_goals_and_illegal_transitions(ros_env: dict[str, s
 
 
 def test_out_of_range_parameter_is_refused_at_start(ros_env: dict[str, str], tmp_path: Path) -> None:
-    with node_process([installed_executable(ros_env, "mavts_controller", "decision"), "--ros-args", "-p", "tilt_cos_min:=1.5"], ros_env,
-                      tmp_path / "decision.log") as process:
+    command = [installed_executable(ros_env, "mavts_controller", "decision"),
+               *ros_args(parameters={"tilt_cos_min": "1.5"})]
+    with logged_process(command, ros_env, tmp_path / "decision.log") as process:
         code = process.wait(timeout=TIMEOUT_S)
     log = (tmp_path / "decision.log").read_text()
     assert code == 2, log

@@ -7,7 +7,6 @@
 import casadi as ca
 import numpy as np
 import pytest
-from mavts_controller.airframe import build_system_model, load_airframe
 from mavts_controller.allocation import AllocationResult, Allocator, vehicle_commands
 from mavts_controller.so3 import exp_so3
 from mavts_controller.solver_cache import BufferedCall
@@ -168,9 +167,8 @@ def test_batch_rejects_mismatched_shapes(shapes, message):
 
 # ------------------------------------------------------------------ allocation commands
 @pytest.fixture(scope="module")
-def allocator():
-    a = load_airframe("paper_6quad")
-    return Allocator(build_system_model(a), a)
+def allocator(paper_airframe, paper_model):
+    return Allocator(paper_model, paper_airframe)
 
 
 def _result(Y):
@@ -217,12 +215,10 @@ def test_allocate_rejects_a_wrench_of_the_wrong_size(allocator):
 
 # ------------------------------------------------------------------ compiled nominal (algorithm)
 @pytest.fixture(scope="module")
-def nominal_setup():
+def nominal_setup(paper_airframe, paper_model):
     from mavts_controller.mpc import configure
 
-    a = load_airframe("paper_6quad")
-    m = build_system_model(a)
-    return a, m, configure.nominal_model(m)
+    return paper_airframe, paper_model, configure.nominal_model(paper_model)
 
 
 def _random_nominal(rng, scale=0.3):

@@ -1,7 +1,6 @@
 """Ancillary feedback (32)-(34): zero-error consistency and the error dynamics it creates."""
 import numpy as np
 import pytest
-from mavts_controller.airframe import build_system_model, load_airframe
 from mavts_controller.feedback import NominalPoint, ancillary_wrench, ancillary_wrench_arrays, nominal_angular_accel
 from mavts_controller.lipschitz import eta1
 from mavts_controller.so3 import attitude_error, exp_so3
@@ -11,9 +10,8 @@ SEED = 31
 
 
 @pytest.fixture(scope="module")
-def sys6():
-    a = load_airframe("paper_6quad")
-    return a, build_system_model(a)
+def sys6(paper_airframe, paper_model):
+    return paper_airframe, paper_model
 
 
 def _nominal(rng, m):

@@ -33,10 +33,10 @@ from mavts_bringup.hil_graph import (
     parse_can,
 )
 from mavts_bringup.realtime import CONTROL_PATH_EXECUTABLES, choose_scheduling
-from support.project import source_env
+from support.processes import find_installed, group_alive
+from support.project import REPO, TEST_DIR, run_module
 
-REPO = Path(__file__).resolve().parent.parent
-STANDIN = REPO / "test" / "support" / "hil_standin.py"
+STANDIN = TEST_DIR / "support" / "hil_standin.py"
 LAUNCH_FILE = REPO / "mavts_bringup" / "launch" / "hil.launch.py"
 STANDIN_EXECUTABLES = (("mavts_plant", "plant"), ("mavts_controller", "controller"),
                        ("mavts_swarmlink", "swarmlink_hil"))
@@ -98,21 +98,14 @@ def run_hil(args: list[str], env: dict[str, str], timeout_s: float) -> subproces
     return subprocess.CompletedProcess(process.args, process.returncode, stdout, stderr)
 
 
-def installed(env: dict[str, str], package: str, executable: str) -> bool:
-    return any((Path(p) / "lib" / package / executable).is_file()
-               for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p)
+def groups_alive(processes_file: Path) -> list[str]:
+    """The nodes of a run's ``processes.json`` whose process group still has a member."""
+    return [name for name, row in json.loads(processes_file.read_text()).items() if group_alive(row["pgid"])]
 
 
 def assert_no_process_left(processes_file: Path) -> None:
-    table = json.loads(processes_file.read_text())
-    assert table, "no processes recorded"
-    left = []
-    for name, row in table.items():
-        try:
-            os.killpg(row["pgid"], 0)
-            left.append(name)
-        except ProcessLookupError:
-            pass
+    assert json.loads(processes_file.read_text()), "no processes recorded"
+    left = groups_alive(processes_file)
     assert not left, f"process groups still alive after the run: {left}"
 
 
@@ -141,8 +134,7 @@ def wait_for(predicate, timeout_s: float, what: str) -> None:
 ])
 def test_bad_input_exits_2_before_starting(tmp_path: Path, args: list[str], message: str) -> None:
     out = tmp_path / "run"
-    result = subprocess.run(hil_command(*args, "--out", str(out)), capture_output=True, text=True, timeout=60,
-                            env=source_env())
+    result = run_module("mavts_bringup.hil_cli", *args, "--out", str(out), timeout_s=60)
     assert result.returncode == 2, result.stderr
     assert message in result.stderr
     assert not out.exists(), "nothing may be written (or started) on bad input"
@@ -231,12 +223,11 @@ NODE_PARAMETER_TABLES = {  # executable -> modules whose PARAMETERS the process 
 }
 
 
-@pytest.mark.ros
 @pytest.mark.parametrize("can", ["virtual", "socketcan:vcan0"])
-def test_every_parameter_the_graph_passes_is_declared_by_its_node(tmp_path: Path, can: str) -> None:
+def test_every_parameter_the_graph_passes_is_declared_by_its_node(rclpy: types.ModuleType, tmp_path: Path,
+                                                                  can: str) -> None:
     """rclpy ignores an undeclared ``-p``: a renamed parameter would silently lose the scenario's limits."""
-    pytest.importorskip("rclpy", reason="the node modules import rclpy (scripts/mavts test)")
-    import importlib
+    import importlib  # the node modules import rclpy
 
     from mavts_bringup.hil_graph import build_settings
     settings, _, _ = build_settings("prototype_3quad", str(hop_scenario(tmp_path)), can, 0, tmp_path)
@@ -250,7 +241,7 @@ def test_every_parameter_the_graph_passes_is_declared_by_its_node(tmp_path: Path
 
 
 # ----------------------------------------------------------------------------- stand-in graph
-@pytest.mark.ros
+@pytest.mark.slow
 def test_standin_flight_writes_every_result(ros_env: dict[str, str], tmp_path: Path) -> None:
     out = tmp_path / "run"
     env = with_prefix(ros_env, standin_prefix(tmp_path))
@@ -292,7 +283,7 @@ def test_standin_flight_writes_every_result(ros_env: dict[str, str], tmp_path: P
         assert post[key] == metrics[key], key
 
 
-@pytest.mark.ros
+@pytest.mark.slow
 def test_operator_step_timeout_lands_and_fails_the_run(ros_env: dict[str, str], tmp_path: Path) -> None:
     out = tmp_path / "run"
     env = with_prefix(ros_env, standin_prefix(tmp_path))
@@ -325,7 +316,7 @@ def start_and_wait_for_graph(env: dict[str, str], tmp_path: Path, out: Path) -> 
     return process
 
 
-@pytest.mark.ros
+@pytest.mark.slow
 def test_a_crashed_node_stops_the_whole_graph(ros_env: dict[str, str], tmp_path: Path) -> None:
     out = tmp_path / "run"
     process = start_and_wait_for_graph(with_prefix(ros_env, standin_prefix(tmp_path)), tmp_path, out)
@@ -341,18 +332,7 @@ def test_a_crashed_node_stops_the_whole_graph(ros_env: dict[str, str], tmp_path:
         assert make_reader(stream).get_summary() is not None, "the recorder must still finish its file"
 
 
-def groups_alive(processes_file: Path) -> list[str]:
-    alive = []
-    for name, row in json.loads(processes_file.read_text()).items():
-        try:
-            os.killpg(row["pgid"], 0)
-            alive.append(name)
-        except ProcessLookupError:
-            pass
-    return alive
-
-
-@pytest.mark.ros
+@pytest.mark.slow
 @pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGKILL], ids=["ctrl_c", "orchestrator_killed"])
 def test_stopping_the_orchestrator_stops_the_whole_graph(ros_env: dict[str, str], tmp_path: Path,
                                                          stop_signal: int) -> None:
@@ -375,7 +355,7 @@ def real_flight(ros_env: dict[str, str], tmp_path: Path, can: str) -> tuple[dict
                                 ("mavts_controller", "decision")) + \
             ((("mavts_swarmlink", "swarmlink_hil"),) if can == "virtual" else
              (("mavts_swarmlink", "swarmlink"), ("mavts_swarmlink", "vehicle_bridge"))):
-        if not installed(ros_env, package, executable):
+        if find_installed(ros_env, package, executable) is None:
             pytest.skip(f"{package}/{executable} is not installed yet (scripts/mavts setup after it lands)")
     out = tmp_path / "run"
     result = run_hil(["--scenario", str(hop_scenario(tmp_path, gx=0.5, gz=-1.2, duration=20.0)),
@@ -405,16 +385,14 @@ def check_real_flight(metrics: dict, out: Path) -> None:
     assert_no_process_left(out / "processes.json")
 
 
-@pytest.mark.ros
+@pytest.mark.slow
 def test_real_graph_flies_to_the_goal_and_lands(ros_env: dict[str, str], tmp_path: Path) -> None:
     metrics, out = real_flight(ros_env, tmp_path, "virtual")
     check_real_flight(metrics, out)
 
 
-@pytest.mark.ros
-@pytest.mark.skipif(not Path("/sys/class/net/vcan0").exists(),
-                    reason="no vcan0: this kernel has no vcan module (ip link add dev vcan0 type vcan fails)")
-def test_real_graph_flies_over_vcan0(ros_env: dict[str, str], tmp_path: Path) -> None:
-    metrics, out = real_flight(ros_env, tmp_path, "socketcan:vcan0")
-    assert metrics["can"] == "socketcan:vcan0"
+@pytest.mark.slow
+def test_real_graph_flies_over_vcan0(ros_env: dict[str, str], vcan0: str, tmp_path: Path) -> None:
+    metrics, out = real_flight(ros_env, tmp_path, f"socketcan:{vcan0}")
+    assert metrics["can"] == f"socketcan:{vcan0}"
     check_real_flight(metrics, out)

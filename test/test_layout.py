@@ -18,42 +18,10 @@ import sys
 from pathlib import Path
 
 import pytest
-from support.project import PYTHON_PACKAGES, REPO, ROS_SIDE_PACKAGES, package_modules, source_pythonpath
+from support.imports import ROS_ROOTS, import_graph, imported_names, is_ros_import, project_modules
+from support.project import PYTHON_PACKAGES, REPO, ROS_SIDE_PACKAGES, source_pythonpath
 
-ROS_ROOTS = ("rclpy", "rcl_interfaces", "builtin_interfaces", "launch", "launch_ros")
 PROJECT_ROOTS = PYTHON_PACKAGES
-
-
-def is_ros_import(name: str) -> bool:
-    root = name.split(".")[0]
-    return root in ROS_ROOTS or root.endswith("_msgs") or root.endswith("_srvs")
-
-
-def imported_names(path: Path, module: str) -> list[str]:
-    """Every module name an import statement in ``path`` names (``from a import b`` gives ``a`` and ``a.b``)."""
-    tree = ast.parse(path.read_text(), filename=str(path))
-    is_package = path.name == "__init__.py"
-    names: list[str] = []
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            names += [alias.name for alias in node.names]
-        elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                anchor = module.split(".") if is_package else module.split(".")[:-1]
-                anchor = anchor[:len(anchor) - (node.level - 1)]
-                base = ".".join(anchor + ([node.module] if node.module else []))
-            else:
-                base = node.module or ""
-            names.append(base)
-            names += [f"{base}.{alias.name}" for alias in node.names]
-    return names
-
-
-def project_modules() -> dict[str, Path]:
-    modules: dict[str, Path] = {}
-    for package in PYTHON_PACKAGES:
-        modules.update(package_modules(package))
-    return modules
 
 
 def is_ros_side(module: str) -> bool:
@@ -72,20 +40,6 @@ def layering_violations(modules: dict[str, Path]) -> list[str]:
             elif name.split(".")[0] in PROJECT_ROOTS and is_ros_side(name):
                 found.append(f"{module} imports the ROS-side module {name}")
     return sorted(set(found))
-
-
-def import_graph(modules: dict[str, Path]) -> dict[str, set[str]]:
-    """Module -> project modules it imports (a name that is not a module resolves to its package)."""
-    graph: dict[str, set[str]] = {}
-    for module, path in modules.items():
-        targets = set()
-        for name in imported_names(path, module):
-            while name and name not in modules:
-                name = name.rpartition(".")[0]
-            if name and name != module:
-                targets.add(name)
-        graph[module] = targets
-    return graph
 
 
 def cycles(graph: dict[str, set[str]]) -> list[list[str]]:

@@ -1,15 +1,10 @@
 """``mavts model`` report: keys, values against independent computations, CLI behaviour."""
 import json
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 from mavts_controller.tools import model_report
-from support.project import source_env
-
-ROOT = Path(__file__).resolve().parents[1]
+from support.project import run_module
 
 
 @pytest.fixture(scope="module")
@@ -53,8 +48,6 @@ def test_cli_errors(tmp_path, capsys):
 
 
 def test_python_dash_m_works():
-    env = source_env()
-    proc = subprocess.run([sys.executable, "-m", "mavts_controller.tools.model_report", "--config", "prototype_3quad"],
-                          env=env, cwd=ROOT, capture_output=True, text=True, timeout=120)
+    proc = run_module("mavts_controller.tools.model_report", "--config", "prototype_3quad")
     assert proc.returncode == 0, proc.stderr
     assert "prototype_3quad" in proc.stdout

@@ -21,65 +21,63 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from types import ModuleType
 
 import pytest
+from support.processes import logged_process
+from support.project import TEST_DIR
 
-SUPPORT = Path(__file__).resolve().parent / "support"
-READY_TIMEOUT_S = 30.0
 STOP_TIMEOUT_S = 20.0
 
 
 @contextmanager
-def helper_process(ros_env: dict[str, str], script: str, *args: str) -> Iterator[subprocess.Popen]:
-    """Start a test/support script; yield it once it printed ``ready``; kill it if it outlives the test."""
-    process = subprocess.Popen([sys.executable, str(SUPPORT / script), *args], env=ros_env,
-                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    try:
-        deadline = time.monotonic() + READY_TIMEOUT_S
-        first_line = process.stdout.readline()
-        assert first_line.strip() == "ready" and time.monotonic() < deadline, first_line
-        yield process
-    finally:
-        if process.poll() is None:
-            process.kill()
-            process.wait()
+def helper_process(ros_env: dict[str, str], tmp_path: Path, script: str,
+                   *args: str) -> Iterator[tuple[subprocess.Popen, Path]]:
+    """Run a test/support script, output in ``tmp_path/<script>.log``, once it printed ``ready``."""
+    log = tmp_path / f"{script}.log"
+    with logged_process([sys.executable, str(TEST_DIR / "support" / script), *args], ros_env, log,
+                        ready=True) as process:
+        yield process, log
 
 
-@pytest.mark.ros
+def stop_with(process: subprocess.Popen, log: Path, stop_signal: int) -> str:
+    """Send ``stop_signal`` to the helper process alone; its whole output once it has exited."""
+    process.send_signal(stop_signal)
+    process.wait(timeout=STOP_TIMEOUT_S)
+    return log.read_text()
+
+
 @pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM, signal.SIGINT])
-def test_a_signal_during_a_publishing_callback_exits_0(ros_env: dict[str, str], stop_signal: int) -> None:
-    with helper_process(ros_env, "busy_publisher.py") as process:
+def test_a_signal_during_a_publishing_callback_exits_0(ros_env: dict[str, str], tmp_path: Path,
+                                                       stop_signal: int) -> None:
+    with helper_process(ros_env, tmp_path, "busy_publisher.py") as (process, log):
         time.sleep(0.3)  # several bursts in: the signal lands inside one of them
-        process.send_signal(stop_signal)
-        output, _ = process.communicate(timeout=STOP_TIMEOUT_S)
+        output = stop_with(process, log, stop_signal)
     assert process.returncode == 0, output
     assert "Traceback" not in output, output
 
 
-@pytest.mark.ros
 @pytest.mark.parametrize("delay_s", [0.105, 0.213, 0.337])
 def test_ctrl_c_lets_the_running_callback_finish_its_record(ros_env: dict[str, str], tmp_path: Path,
                                                             delay_s: float) -> None:
     out = tmp_path / "records.txt"
-    with helper_process(ros_env, "record_writer.py", str(out)) as process:
+    with helper_process(ros_env, tmp_path, "record_writer.py", str(out)) as (process, log):
         time.sleep(delay_s)  # the callback computes ~100 % of the time: the signal lands inside one
-        process.send_signal(signal.SIGINT)
-        output, _ = process.communicate(timeout=STOP_TIMEOUT_S)
+        output = stop_with(process, log, signal.SIGINT)
     assert process.returncode == 0, output
     lines = out.read_text().splitlines()
     assert lines[-1] == "closed", lines[-3:]
     assert len(lines) >= 2 and set(lines[:-1]) == {"begin end"}, [line for line in lines if line != "begin end"]
 
 
-@pytest.mark.ros
 def test_a_second_ctrl_c_stops_a_stuck_callback(ros_env: dict[str, str], tmp_path: Path) -> None:
-    with helper_process(ros_env, "record_writer.py", str(tmp_path / "records.txt"), "--hang") as process:
+    records = tmp_path / "records.txt"
+    with helper_process(ros_env, tmp_path, "record_writer.py", str(records), "--hang") as (process, log):
         time.sleep(0.2)
         process.send_signal(signal.SIGINT)
         with pytest.raises(subprocess.TimeoutExpired):
             process.wait(timeout=1.0)  # the first one waits for the callback, which never returns
-        process.send_signal(signal.SIGINT)
-        output, _ = process.communicate(timeout=STOP_TIMEOUT_S)
+        output = stop_with(process, log, signal.SIGINT)
     assert process.returncode == 0, output
 
 
@@ -111,7 +109,6 @@ CTRL_C_IN_SPIN = textwrap.dedent("""\
     """)
 
 
-@pytest.mark.ros
 def test_ctrl_c_inside_spin_releases_the_executor_before_exit(ros_env: dict[str, str], tmp_path: Path) -> None:
     """One executor per CLI node, shut down on the way out: nothing for Executor.__del__ to destroy twice.
 
@@ -128,8 +125,7 @@ def test_ctrl_c_inside_spin_releases_the_executor_before_exit(ros_env: dict[str,
     assert "Traceback" not in result.stderr and "Exception ignored" not in result.stderr, result.stderr
 
 
-def test_an_error_while_the_context_is_alive_still_propagates() -> None:
-    rclpy = pytest.importorskip("rclpy", reason="needs rclpy (scripts/mavts test)")
+def test_an_error_while_the_context_is_alive_still_propagates(rclpy: ModuleType) -> None:
     from mavts_controller.nodes.node_params import spin_until_stopped
     from rclpy.context import Context
 

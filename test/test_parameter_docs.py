@@ -1,19 +1,11 @@
 """The README's parameter tables are what the nodes declare (generated, never edited by hand)."""
 from __future__ import annotations
 
-import subprocess
-import sys
-from pathlib import Path
-
-import pytest
-
-pytestmark = pytest.mark.ros
-REPO = Path(__file__).resolve().parent.parent
+from support.project import REPO, run_module
 
 
 def test_readme_parameter_tables_are_current(ros_env: dict[str, str]) -> None:
-    result = subprocess.run([sys.executable, "-m", "mavts_controller.nodes.node_param_docs"], env=ros_env,
-                            capture_output=True, text=True, timeout=120)
+    result = run_module("mavts_controller.nodes.node_param_docs", env=ros_env)
     assert result.returncode == 0, result.stderr
     readme = (REPO / "README.md").read_text()
     assert result.stdout in readme, "regenerate: python -m mavts_controller.nodes.node_param_docs --write README.md"

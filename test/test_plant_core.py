@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from mavts_controller.airframe import load_airframe
 from mavts_controller.so3 import exp_so3
 from mavts_controller.state import VehicleCommand
 from mavts_plant.actuator import ActuatorParams, FirstOrderDelayActuator, discretise
@@ -28,13 +27,8 @@ SEED = 20261213
 
 
 @pytest.fixture(scope="module")
-def airframe():
-    return load_airframe("paper_6quad")
-
-
-@pytest.fixture(scope="module")
-def model(airframe):
-    return plant_model_from_airframe(airframe)
+def model(paper_airframe):
+    return plant_model_from_airframe(paper_airframe)
 
 
 def _energy_and_momentum(x: np.ndarray, rb: RigidBodyParams):
@@ -95,17 +89,17 @@ def test_rkmk4_is_fourth_order_on_the_torque_free_top(model):
     assert e2 < e1 / 10.0  # fourth order: ~16x; a first-order rotation update would give ~2x
 
 
-def _hover_plant(airframe, model, disturbance: DisturbanceBounds, law: str = "compiled",
+def _hover_plant(paper_airframe, model, disturbance: DisturbanceBounds, law: str = "compiled",
                  actuator: ActuatorParams | None = None) -> Plant:
-    cfg = PlantConfig(rotor=rotor_params_from_airframe(airframe), disturbance=disturbance,
+    cfg = PlantConfig(rotor=rotor_params_from_airframe(paper_airframe), disturbance=disturbance,
                       fc=FlightControllerParams(law=law), actuator=actuator or ActuatorParams())
     return Plant(model, cfg)
 
 
-def test_hover_thrust_holds_the_load_still(airframe, model):
-    plant = _hover_plant(airframe, model, DisturbanceBounds(0.0, 0.0, 0.0))
+def test_hover_thrust_holds_the_load_still(paper_airframe, model):
+    plant = _hover_plant(paper_airframe, model, DisturbanceBounds(0.0, 0.0, 0.0))
     n = model.n
-    T = model.rigid_body.m_t_kg * airframe.gravity_m_s2 / n
+    T = model.rigid_body.m_t_kg * paper_airframe.gravity_m_s2 / n
     plant.reset([0.0, 0.0, -5.0], np.eye(3), np.zeros(3), np.zeros(3), [np.eye(3)] * n, np.full(n, T))
     command = commands_to_vector([VehicleCommand(np.eye(3), np.zeros(3), T)] * n)
     gen = DisturbanceGenerator(DisturbanceBounds(0.0, 0.0, 0.0), n, SEED)
@@ -116,10 +110,10 @@ def test_hover_thrust_holds_the_load_still(airframe, model):
     assert plant.t_s == pytest.approx(2.0)
 
 
-def test_disturbed_hover_stays_on_so3_and_bounded(airframe, model):
-    plant = _hover_plant(airframe, model, DisturbanceBounds())
+def test_disturbed_hover_stays_on_so3_and_bounded(paper_airframe, model):
+    plant = _hover_plant(paper_airframe, model, DisturbanceBounds())
     n = model.n
-    T = model.rigid_body.m_t_kg * airframe.gravity_m_s2 / n
+    T = model.rigid_body.m_t_kg * paper_airframe.gravity_m_s2 / n
     plant.reset(np.zeros(3), np.eye(3), np.zeros(3), np.zeros(3), [np.eye(3)] * n, np.full(n, T))
     command = commands_to_vector([VehicleCommand(np.eye(3), np.zeros(3), T)] * n)
     gen = DisturbanceGenerator(DisturbanceBounds(), n, SEED)
@@ -134,12 +128,12 @@ def test_disturbed_hover_stays_on_so3_and_bounded(airframe, model):
     assert np.linalg.norm(plant.position_m()) < 0.5 * np.sqrt(3.0)
 
 
-def test_compiled_fc_law_matches_the_core_class(airframe, model):
+def test_compiled_fc_law_matches_the_core_class(paper_airframe, model):
     n = model.n
-    T = model.rigid_body.m_t_kg * airframe.gravity_m_s2 / n
+    T = model.rigid_body.m_t_kg * paper_airframe.gravity_m_s2 / n
     runs = []
     for law in ("compiled", "core"):
-        plant = _hover_plant(airframe, model, DisturbanceBounds(), law=law)
+        plant = _hover_plant(paper_airframe, model, DisturbanceBounds(), law=law)
         plant.reset(np.zeros(3), exp_so3([0.4, 0.4, 0.0]), np.zeros(3), np.zeros(3),
                     [exp_so3([0.05, -0.02, 0.1])] * n, np.full(n, T))
         R_cmd = exp_so3([0.1, 0.05, 0.0])
@@ -174,11 +168,11 @@ def test_actuator_fractional_delay_is_exact_for_zoh_input():
     assert disc.b_early > 0.0 and disc.a + disc.b_late + disc.b_early == pytest.approx(1.0)
 
 
-def test_plant_rotor_speeds_follow_the_actuator_model(airframe, model):
+def test_plant_rotor_speeds_follow_the_actuator_model(paper_airframe, model):
     act_params = ActuatorParams(0.041, 0.0015)
-    plant = _hover_plant(airframe, model, DisturbanceBounds(0.0, 0.0, 0.0), actuator=act_params)
+    plant = _hover_plant(paper_airframe, model, DisturbanceBounds(0.0, 0.0, 0.0), actuator=act_params)
     n = model.n
-    T0 = model.rigid_body.m_t_kg * airframe.gravity_m_s2 / n
+    T0 = model.rigid_body.m_t_kg * paper_airframe.gravity_m_s2 / n
     plant.reset(np.zeros(3), np.eye(3), np.zeros(3), np.zeros(3), [np.eye(3)] * n, np.full(n, T0))
     T1 = 1.2 * T0
     command = commands_to_vector([VehicleCommand(np.eye(3), np.zeros(3), T1)] * n)
@@ -273,11 +267,11 @@ def test_mixer_gives_yaw_the_lowest_priority():
     assert np.all(speeds <= rotor.max_rotor_speed_rad_s + 1e-9)
 
 
-def test_adaptive_estimate_is_projected_onto_its_bound(airframe, model):
+def test_adaptive_estimate_is_projected_onto_its_bound(paper_airframe, model):
     n = model.n
-    T = model.rigid_body.m_t_kg * airframe.gravity_m_s2 / n
+    T = model.rigid_body.m_t_kg * paper_airframe.gravity_m_s2 / n
     bound = 0.5
-    cfg = PlantConfig(rotor=rotor_params_from_airframe(airframe), disturbance=DisturbanceBounds(),
+    cfg = PlantConfig(rotor=rotor_params_from_airframe(paper_airframe), disturbance=DisturbanceBounds(),
                       fc=FlightControllerParams(b_hat_max_rad_s2=bound))
     plant = Plant(model, cfg)
     plant.reset(np.zeros(3), np.eye(3), np.zeros(3), np.zeros(3), [np.eye(3)] * n, np.full(n, T))

@@ -5,16 +5,13 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pytest
 
-pytestmark = pytest.mark.ros
-rclpy = pytest.importorskip("rclpy", reason="rclpy comes with the ROS environment (scripts/mavts test)")
+from ros_harness import node_under_test, spin_until  # first: skips this module where rclpy is missing
+from mavts_controller.airframe import Airframe, build_system_model
+from mavts_controller.nodes.node_params import CONTROL_QOS
+from mavts_plant import plant_runtime
 
-from mavts_controller.nodes.node_params import CONTROL_QOS  # noqa: E402
-from ros_harness import client_node, installed_executable, node_process, spin_until  # noqa: E402
-
-from mavts_msgs.msg import LoadState, VehicleSetpoint, VehicleSetpointArray, VehicleTelemetry, VehicleTelemetryArray  # noqa: E402
-from mavts_plant import plant_runtime  # noqa: E402
+from mavts_msgs.msg import LoadState, VehicleSetpoint, VehicleSetpointArray, VehicleTelemetry, VehicleTelemetryArray
 
 TIMEOUT_S = 60.0  # the first start may compile the plant step
 
@@ -24,12 +21,10 @@ def test_status_bits_match_the_message_constants() -> None:
     assert plant_runtime.STATUS_THRUST_SATURATED == VehicleTelemetry.STATUS_THRUST_SATURATED
 
 
-def test_plant_rests_then_climbs_on_command(ros_env: dict[str, str], tmp_path: Path) -> None:
-    command = [installed_executable(ros_env, "mavts_plant", "plant"), "--ros-args", "-r", "__ns:=/p",
-               "-p", "scenario:=hil_demo", "-p", "compile_plant:=false"]
-    log = tmp_path / "plant.log"
-    with node_process(command, ros_env, log) as process, \
-            client_node("plant_test_client", int(ros_env["ROS_DOMAIN_ID"])) as (node, executor):
+def test_plant_rests_then_climbs_on_command(ros_env: dict[str, str], tmp_path: Path,
+                                            prototype_airframe: Airframe) -> None:
+    with node_under_test(ros_env, tmp_path, "mavts_plant", "plant", "/p",
+                         {"scenario": "hil_demo", "compile_plant": "false"}) as (process, log, node, executor):
         states: list[tuple[float, LoadState]] = []
         vehicles: list[VehicleTelemetryArray] = []
         node.create_subscription(LoadState, "/p/load/state", lambda m: states.append((time.monotonic(), m)), CONTROL_QOS)
@@ -57,8 +52,7 @@ def test_plant_rests_then_climbs_on_command(ros_env: dict[str, str], tmp_path: P
         assert 60.0 < rate_hz < 140.0, f"load/state at {rate_hz:.1f} Hz, expected about 100"
         assert len(vehicles[-1].vehicles) == 3
 
-        from mavts_controller.airframe import build_system_model, load_airframe
-        model = build_system_model(load_airframe("prototype_3quad"))
+        model = build_system_model(prototype_airframe)
         lift_thrust_n = 1.3 * model.m_t_kg * 9.81 / 3  # total lift 30 % above the weight: lift-off
         climb_started = len(states)
         def climbing() -> bool:

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from mavts_controller.airframe import load_airframe
 from mavts_controller.state import VehicleCommand
 from mavts_plant.plant_runtime import RealTimePlant, build_plant
 from mavts_plant.scenario import scenario_from_dict
@@ -24,17 +23,12 @@ def ground_scenario() -> dict:
     }
 
 
-@pytest.fixture(scope="module")
-def airframe():
-    return load_airframe("prototype_3quad")
-
-
 def commands(n: int, thrust_N: float) -> list[VehicleCommand]:
     return [VehicleCommand(rotation_cmd=LEVEL, body_rate_cmd_rad_s=np.zeros(3), thrust_N=thrust_N)] * n
 
 
-def test_catches_up_then_counts_overruns(airframe) -> None:
-    plant, disturbance, _ = build_plant(airframe, scenario_from_dict(ground_scenario()),
+def test_catches_up_then_counts_overruns(prototype_airframe) -> None:
+    plant, disturbance, _ = build_plant(prototype_airframe, scenario_from_dict(ground_scenario()),
                                         SimulationSettings(seed=3, compile_plant=False))
     runtime = RealTimePlant(plant, disturbance, start_time_s=100.0, max_catch_up_periods=5, ground_z_m=0.0)
     runtime.set_commands(commands(plant.n, 0.0))
@@ -46,8 +40,8 @@ def test_catches_up_then_counts_overruns(airframe) -> None:
     assert runtime.advance_to(100.51) == 1           # back in step with the clock
 
 
-def test_ground_holds_the_load_until_lift_exceeds_weight(airframe) -> None:
-    plant, disturbance, _ = build_plant(airframe, scenario_from_dict(ground_scenario()),
+def test_ground_holds_the_load_until_lift_exceeds_weight(prototype_airframe) -> None:
+    plant, disturbance, _ = build_plant(prototype_airframe, scenario_from_dict(ground_scenario()),
                                         SimulationSettings(seed=0, compile_plant=False))
     runtime = RealTimePlant(plant, disturbance, start_time_s=0.0, ground_z_m=0.0)
     weight_N = plant.model.rigid_body.m_t_kg * plant.model.rigid_body.gravity_m_s2
@@ -70,19 +64,19 @@ def test_ground_holds_the_load_until_lift_exceeds_weight(airframe) -> None:
     assert plant.rotation()[2, 2] == pytest.approx(1.0, abs=1e-12)  # settled level on its gear
 
 
-def test_same_seed_same_disturbances(airframe) -> None:
+def test_same_seed_same_disturbances(prototype_airframe) -> None:
     scenario = dict(ground_scenario(), disturbance={"vehicle_rad_s2": 1.0, "load_m_s2": 1.0, "load_rad_s2": 1.0})
     draws = []
     for _ in range(2):
-        _, disturbance, _ = build_plant(airframe, scenario_from_dict(scenario),
+        _, disturbance, _ = build_plant(prototype_airframe, scenario_from_dict(scenario),
                                         SimulationSettings(seed=11, compile_plant=False))
         draws.append(np.concatenate([disturbance.at(t).as_vector() for t in (0.0, 0.01, 0.02)]))
     np.testing.assert_array_equal(draws[0], draws[1])
     assert np.all(np.abs(draws[0]) <= 1.0) and np.any(draws[0] != 0.0)
 
 
-def test_wrong_number_of_commands_is_refused(airframe) -> None:
-    plant, disturbance, _ = build_plant(airframe, scenario_from_dict(ground_scenario()),
+def test_wrong_number_of_commands_is_refused(prototype_airframe) -> None:
+    plant, disturbance, _ = build_plant(prototype_airframe, scenario_from_dict(ground_scenario()),
                                         SimulationSettings(seed=0, compile_plant=False))
     runtime = RealTimePlant(plant, disturbance, start_time_s=0.0)
     with pytest.raises(ValueError, match="n = 3"):

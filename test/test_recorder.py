@@ -2,30 +2,24 @@
 from __future__ import annotations
 
 import os
-import signal
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import pytest
-
-pytestmark = pytest.mark.ros
-
-rclpy = pytest.importorskip("rclpy", reason="rclpy comes with the ROS environment (scripts/mavts test)")
-
-from mavts_bringup.nodes.recorder_node import (  # noqa: E402
+from ros_harness import client_node, ros_args, spin_until  # first: skips this module where rclpy is missing
+from mavts_bringup.nodes.recorder_node import (
     DEFINITION_SEPARATOR,
     header_stamp_ns,
     message_definition,
     starts_with_header,
 )
-from mavts_controller.nodes.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS  # noqa: E402
-from rclpy.serialization import serialize_message  # noqa: E402
-from ros_harness import client_node, spin_until  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
+from mavts_controller.nodes.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS
+from rclpy.serialization import serialize_message
+from std_msgs.msg import String
+from support.processes import interrupt, logged_process
 
-from mavts_msgs.msg import FlightMode, LoadReference, LoadState  # noqa: E402
+from mavts_msgs.msg import FlightMode, LoadReference, LoadState
 
 TIMEOUT_S = 20.0
 STATES = 50
@@ -60,17 +54,16 @@ def test_header_stamp_read_from_raw_cdr() -> None:
 def test_recorder_writes_a_valid_mcap_after_sigint(ros_env: dict[str, str], tmp_path: Path) -> None:
     out = tmp_path / "rec.mcap"
     log_path = tmp_path / "recorder.log"
-    command = [sys.executable, "-m", "mavts_bringup.nodes.recorder_node", "--ros-args", "-r", "__ns:=/t",
-               "-p", f"output_path:={out}", "-p", "rescan_period_s:=0.2"]
-    with open(log_path, "w") as log, client_node("recorder_test_client", int(ros_env["ROS_DOMAIN_ID"])) as (node, ex):
+    command = [sys.executable, "-m", "mavts_bringup.nodes.recorder_node",
+               *ros_args("/t", {"output_path": str(out), "rescan_period_s": "0.2"})]
+    with client_node("recorder_test_client", int(ros_env["ROS_DOMAIN_ID"])) as (node, ex):
         state_pub = node.create_publisher(LoadState, "/t/load/state", CONTROL_QOS)
         ref_pub = node.create_publisher(LoadReference, "/t/reference", COMMAND_QOS)
         event_pub = node.create_publisher(String, "/t/decision/events", DIAGNOSTIC_QOS)
         other_pub = node.create_publisher(String, "/elsewhere/chatter", DIAGNOSTIC_QOS)
         reference = LoadReference(mode=FlightMode(mode=FlightMode.HOLD), sequence=7)
         ref_pub.publish(reference)  # latched: published before the recorder exists, it must still arrive
-        process = subprocess.Popen(command, env=ros_env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
-        try:
+        with logged_process(command, ros_env, log_path) as process:
             def subscribed() -> bool:
                 text = log_path.read_text()
                 return all(f"recording /t/{t} " in text for t in ("load/state", "reference", "decision/events"))
@@ -88,11 +81,7 @@ def test_recorder_writes_a_valid_mcap_after_sigint(ros_env: dict[str, str], tmp_
                 other_pub.publish(String(data="not recorded"))
                 ex.spin_once(timeout_sec=0.01)
             spin_until(ex, lambda: False, 1.0)
-            os.killpg(process.pid, signal.SIGINT)
-            assert process.wait(timeout=TIMEOUT_S) == 0, log_path.read_text()
-        finally:
-            if process.poll() is None:
-                os.killpg(process.pid, signal.SIGKILL)
+            assert interrupt(process, TIMEOUT_S) == 0, log_path.read_text()
 
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory

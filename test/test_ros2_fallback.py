@@ -22,18 +22,28 @@ from pathlib import Path
 
 import pytest
 import yaml
-from ros_harness import stop_process_group
+from support.processes import READY_LINE, STOP_TIMEOUT_S, start_logged, stop_process_group, wait_until_ready
+from support.project import REPO, activated_env
 
-REPO = Path(__file__).resolve().parent.parent
 FALLBACK_DIR = REPO / "tools" / "ros2_fallback"
 CLI = [sys.executable, "-m", "mavts_ros2_fallback.cli"]
 CLI_TIMEOUT_S = 40.0
-READY_TIMEOUT_S = 30.0
-STOP_TIMEOUT_S = 10.0
 TALKER_RATE_HZ = 20.0
 # Loose: the machine is shared and the publisher's timer is not real-time.
 HZ_LOW, HZ_HIGH = 14.0, 26.0
 HZ_REPORTS_WANTED = 2
+
+# The end of every publisher script: say it is up, then spin until Ctrl-C.
+SPIN_UNTIL_STOPPED = textwrap.dedent(f"""\
+    print({READY_LINE!r}, flush=True)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    """)
 
 TALKER = textwrap.dedent("""\
     import rclpy
@@ -58,15 +68,7 @@ TALKER = textwrap.dedent("""\
         pub_p.publish(m)
 
     node.create_timer(1.0 / RATE_HZ, tick)
-    print("READY", flush=True)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    """).replace("RATE_HZ", repr(TALKER_RATE_HZ))
+    """).replace("RATE_HZ", repr(TALKER_RATE_HZ)) + SPIN_UNTIL_STOPPED
 
 LISTENER = textwrap.dedent("""\
     import sys
@@ -78,14 +80,14 @@ LISTENER = textwrap.dedent("""\
     node = rclpy.create_node("fallback_test_listener")
     got = []
     node.create_subscription(String, sys.argv[1], lambda m: got.append(m.data), 10)
-    print("READY", flush=True)
+    print("READY_LINE", flush=True)
     deadline = time.monotonic() + float(sys.argv[2])
     while not got and time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.05)
     print("RECEIVED:" + got[0] if got else "NOTHING", flush=True)
     node.destroy_node()
     rclpy.try_shutdown()
-    """)
+    """).replace("READY_LINE", READY_LINE)
 
 LOAD_STATE_TALKER = textwrap.dedent("""\
     import rclpy
@@ -101,15 +103,7 @@ LOAD_STATE_TALKER = textwrap.dedent("""\
     msg.linear_velocity.x, msg.linear_velocity.y, msg.linear_velocity.z = 0.5, -0.25, 1.0
     msg.angular_velocity.z = 0.125
     node.create_timer(0.05, lambda: pub.publish(msg))
-    print("READY", flush=True)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    """)
+    """) + SPIN_UNTIL_STOPPED
 
 
 def with_fallback(env: dict[str, str]) -> dict[str, str]:
@@ -142,19 +136,12 @@ def ros2_parallel(env: dict[str, str], *commands: list[str]) -> list[subprocess.
 
 def start_script(source: str, args: list[str], env: dict[str, str], tmp_path: Path,
                  name: str) -> tuple[subprocess.Popen, Path]:
-    """Start a Python script in its own session; wait until it printed READY."""
+    """Start a Python script in a session of its own; return once it printed its ready line."""
     script = tmp_path / f"{name}.py"
     script.write_text(source)
     log = tmp_path / f"{name}.log"
-    with open(log, "w", encoding="utf-8") as out:
-        process = subprocess.Popen([sys.executable, str(script), *args], env=env, stdout=out,
-                                   stderr=subprocess.STDOUT, start_new_session=True)
-    deadline = time.monotonic() + READY_TIMEOUT_S
-    while "READY" not in log.read_text():
-        if process.poll() is not None or time.monotonic() > deadline:
-            stop_process_group(process)
-            pytest.fail(f"{name} did not start: {log.read_text()[-2000:]}")
-        time.sleep(0.05)
+    process = start_logged([sys.executable, str(script), *args], env, log)
+    wait_until_ready(process, log)
     return process, log
 
 
@@ -237,7 +224,7 @@ def test_hz_reports_the_publishing_rate_and_ctrl_c_exits_cleanly(talker: dict[st
         while sum(line.startswith("\tmin:") for line in lines) < HZ_REPORTS_WANTED:
             assert time.monotonic() < deadline and process.poll() is None, "".join(lines)
             lines.append(process.stdout.readline())
-        os.killpg(process.pid, signal.SIGINT)
+        os.killpg(process.pid, signal.SIGINT)  # Ctrl-C, and read what it prints on the way out
         rest, err = process.communicate(timeout=STOP_TIMEOUT_S)
     finally:
         stop_process_group(process)
@@ -442,21 +429,15 @@ def test_rate_statistics_and_yaml_round_trip() -> None:
 # --------------------------------------------------------------- workspace
 
 
-def activated_env(env: dict[str, str]) -> dict[str, str]:
-    """``env`` after ``source scripts/activate`` (without set-up), ROS_DOMAIN_ID kept."""
-    dump = subprocess.run(
-        ["bash", "-c", f"MAVTS_ACTIVATE_NO_SETUP=1 source '{REPO / 'scripts' / 'activate'}' >/dev/null && env -0"],
-        env=env, check=True, capture_output=True, timeout=CLI_TIMEOUT_S).stdout.decode()
-    activated = dict(item.split("=", 1) for item in dump.split("\0") if "=" in item)
-    activated["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
-    return with_fallback(activated)
+def reactivated(env: dict[str, str]) -> dict[str, str]:
+    """``env`` after ``source scripts/activate`` once more (without set-up), ROS_DOMAIN_ID kept."""
+    return with_fallback({**activated_env(env), "ROS_DOMAIN_ID": env["ROS_DOMAIN_ID"]})
 
 
-@pytest.mark.ros
 def test_workspace_message_echo_show_and_executable_lookup(env: dict[str, str], tmp_path: Path) -> None:
     if not (REPO / "ros2_ws" / "install" / "mavts_msgs").is_dir():
         pytest.skip("ros2_ws is not built (scripts/mavts setup)")
-    ws_env = activated_env(env)
+    ws_env = reactivated(env)
     shown = ros2(ws_env, "interface", "show", "mavts_msgs/msg/LoadState")
     assert shown.returncode == 0, shown.stderr
     assert re.search(r"^geometry_msgs/Vector3 linear_velocity.*\n\tfloat64 x\n\tfloat64 y\n\tfloat64 z$",

@@ -3,17 +3,15 @@ from __future__ import annotations
 
 import copy
 import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 from mavts_controller.so3 import exp_so3
 from mavts_plant.scenario import SCENARIO_NAMES, load_scenario, scenario_from_dict
-from support.project import source_env
+from support.paper import PAPER_GOAL_ROTATION
+from support.project import run_module
 
-REPO = Path(__file__).resolve().parents[1]
 PAPER_DICT = {
     "name": "t", "duration_s": 20.0,
     "initial": {"position_m": [2.0, 0.0, 10.0], "rotation_vector_rad": [0.4, 0.4, 0.0]},
@@ -39,8 +37,7 @@ def test_paper_scenario_matches_section_5_1_1():
     assert sc.duration_s == 20.0
     assert sc.constraints.load_tilt_cos == (0.8, 0.85)  # Sec. 5.1.1, not Fig. 7's 0.7
     assert sc.constraints.joint_cos_min == 0.7
-    np.testing.assert_allclose(exp_so3(sc.goal_rotation_vector_rad),
-                               exp_so3(-0.6 * np.array([1, 1, 0]) / np.sqrt(2)), atol=1e-4)
+    np.testing.assert_allclose(exp_so3(sc.goal_rotation_vector_rad), PAPER_GOAL_ROTATION, atol=1e-4)
     for seed in range(20):
         r = sc.realise(seed)
         off = r.initial_position_m - np.array([2.0, 0.0, 10.0])
@@ -107,9 +104,7 @@ def test_unknown_name_and_malformed_yaml(tmp_path):
 
 
 def _run_cli(module: str, args: list[str]) -> subprocess.CompletedProcess:
-    env = source_env()
-    return subprocess.run([sys.executable, "-m", module, *args], capture_output=True, text=True, env=env,
-                          cwd=REPO, timeout=120)
+    return run_module(module, *args)
 
 
 @pytest.mark.parametrize("extra, message", [

@@ -9,13 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from mavts_controller.airframe import load_airframe
 from mavts_controller.state import VehicleCommand
 from mavts_plant.scenario import load_scenario, scenario_from_dict
 from mavts_plant.study.metrics import compute_metrics
 from mavts_plant.study.sim_cli import save_series, write_json_atomic
 from mavts_plant.study.simulator import SimulationSettings, level_vehicle_rotation, simulate
-from support.project import source_env
+from support.project import run_module
 
 REQUIRED_METRICS = ("seed", "config", "scenario", "controller", "actuator_time_constant_s", "duration_s", "stable",
                     "final_position_error_m", "final_attitude_error_rad", "min_obstacle_clearance_m",
@@ -54,24 +53,19 @@ class HoldController:
 _PLANTS: dict = {}
 
 
-@pytest.fixture(scope="module")
-def airframe():
-    return load_airframe("paper_6quad")
-
-
-def _hold_run(airframe, scenario, seed=0):
+def _hold_run(paper_airframe, scenario, seed=0):
     from mavts_plant.plant import plant_model_from_airframe
-    model = plant_model_from_airframe(airframe)
+    model = plant_model_from_airframe(paper_airframe)
     realised = scenario.realise(seed)
-    ctrl = HoldController(realised.initial_rotation, model.rigid_body.m_t_kg * airframe.gravity_m_s2 / model.n,
+    ctrl = HoldController(realised.initial_rotation, model.rigid_body.m_t_kg * paper_airframe.gravity_m_s2 / model.n,
                           model.n)
     settings = SimulationSettings(controller="baseline", seed=seed)
-    return simulate(airframe, scenario, settings, controller=ctrl, plant_cache=_PLANTS)
+    return simulate(paper_airframe, scenario, settings, controller=ctrl, plant_cache=_PLANTS)
 
 
-def test_static_balance_metrics_are_exact(airframe, tmp_path):
+def test_static_balance_metrics_are_exact(paper_airframe, tmp_path):
     scenario = scenario_from_dict(HOVER_STILL)
-    result = _hold_run(airframe, scenario)
+    result = _hold_run(paper_airframe, scenario)
     m = compute_metrics(result)
     for key in REQUIRED_METRICS:
         assert key in m, key
@@ -86,12 +80,12 @@ def test_static_balance_metrics_are_exact(airframe, tmp_path):
     # Level vehicles under a tilted load: joint cos = tilt cos.
     assert m["constraints"]["joint_range"]["min_margin"] == pytest.approx(np.cos(0.6) - 0.7, abs=1e-4)
     assert m["constraints"]["thrust"]["min_margin"] == pytest.approx(
-        airframe.vehicle.max_thrust_N - result.series.thrust_cmd_N[0, 0], rel=1e-9)
+        paper_airframe.vehicle.max_thrust_N - result.series.thrust_cmd_N[0, 0], rel=1e-9)
     assert m["min_obstacle_clearance_m"] == pytest.approx(2.0, abs=1e-9)
     assert m["max_tube_excursion_ratio"] is None and m["mpc"]["solves"] == 0
     # Vehicles exactly on their commands: Lemma 3's errors vanish.
     tracking = m["attitude_tracking"]
-    assert tracking["delta_R_configured"] == airframe.disturbance_bounds.attitude_tracking_delta_R
+    assert tracking["delta_R_configured"] == paper_airframe.disturbance_bounds.attitude_tracking_delta_R
     assert tracking["delta_R_max"] < 1e-9 and tracking["force_error_max_N"] < 1e-6
     assert m["simulated_s"] == pytest.approx(3.0)
     assert result.series.t_s.shape == (301,)
@@ -103,22 +97,22 @@ def test_static_balance_metrics_are_exact(airframe, tmp_path):
     assert json.loads((tmp_path / "metrics.json").read_text())["stable"] is True
 
 
-def test_disturbed_open_loop_is_not_stable_and_is_seeded(airframe):
+def test_disturbed_open_loop_is_not_stable_and_is_seeded(paper_airframe):
     data = copy.deepcopy(HOVER_STILL)
     data["disturbance"] = {"vehicle_rad_s2": 1.0, "load_m_s2": 1.0, "load_rad_s2": 1.0}
     scenario = scenario_from_dict(data)
-    a, b = compute_metrics(_hold_run(airframe, scenario, 5)), compute_metrics(_hold_run(airframe, scenario, 5))
-    c = compute_metrics(_hold_run(airframe, scenario, 6))
+    a, b = compute_metrics(_hold_run(paper_airframe, scenario, 5)), compute_metrics(_hold_run(paper_airframe, scenario, 5))
+    c = compute_metrics(_hold_run(paper_airframe, scenario, 6))
     # Nobody controls the load: the disturbances push it away, the metrics must say so.
     assert a["stable"] is False and a["final_position_error_m"] > 0.15
     assert a["final_position_error_m"] == b["final_position_error_m"]
     assert c["final_position_error_m"] != a["final_position_error_m"]
 
 
-def test_figures_are_written(airframe, tmp_path):
+def test_figures_are_written(paper_airframe, tmp_path):
     pytest.importorskip("matplotlib")
     from mavts_plant.study.plots import write_figures
-    result = _hold_run(airframe, scenario_from_dict(HOVER_STILL))
+    result = _hold_run(paper_airframe, scenario_from_dict(HOVER_STILL))
     paths = write_figures(result, tmp_path)
     names = {p.name for p in paths}
     assert {"path_3d.png", "position.png", "tilt_band.png", "joint_range.png", "thrust.png",
@@ -137,7 +131,7 @@ def _core_controller_or_skip(name):
         pytest.skip(f"{name} not available: {exc}")
 
 
-def test_tube_mpc_short_paper_like_run_reaches_the_goal_inside_its_tube(airframe):
+def test_tube_mpc_short_paper_like_run_reaches_the_goal_inside_its_tube(paper_airframe):
     """Closed loop of Algorithm 1 on the full plant (seeded, 8 s): goal reached, constraints and tube held.
 
     At the paper's default actuator time constant T_a = 0.041 s (docs/study_results.md).
@@ -145,7 +139,7 @@ def test_tube_mpc_short_paper_like_run_reaches_the_goal_inside_its_tube(airframe
     _core_controller_or_skip("tube_mpc")
     scenario = load_scenario("short")
     settings = SimulationSettings(controller="tube_mpc", seed=1)
-    m = compute_metrics(simulate(airframe, scenario, settings, plant_cache=_PLANTS))
+    m = compute_metrics(simulate(paper_airframe, scenario, settings, plant_cache=_PLANTS))
     assert m["stable"], m
     assert m["final_position_error_m"] <= 0.15 and m["final_attitude_error_rad"] <= 0.1
     for name, c in m["constraints"].items():
@@ -155,27 +149,22 @@ def test_tube_mpc_short_paper_like_run_reaches_the_goal_inside_its_tube(airframe
     assert m["mpc"]["solves"] >= 80 and m["mpc"]["median_solve_ms"] is not None
 
 
-def test_baseline_crosses_the_paper_obstacle(airframe):
+def test_baseline_crosses_the_paper_obstacle(paper_airframe):
     """Section 5.2: the baseline (no constraint handling) flies through the obstacle at p0(0)/2."""
     _core_controller_or_skip("baseline")
     scenario = scenario_from_dict({**yaml.safe_load((Path(__file__).resolve().parents[1] / "mavts_plant"
                                                      / "mavts_plant" / "scenarios" / "paper.yaml").read_text()),
                                    "duration_s": 6.0})
-    m = compute_metrics(simulate(airframe, scenario, SimulationSettings(controller="baseline", seed=2),
+    m = compute_metrics(simulate(paper_airframe, scenario, SimulationSettings(controller="baseline", seed=2),
                                  plant_cache=_PLANTS))
     assert m["min_obstacle_clearance_m"] < 0.0
     assert m["mpc"]["solves"] == 0 and m["max_tube_excursion_ratio"] is None
 
 
 def test_sim_cli_writes_metrics_series_and_figures(tmp_path):
-    import subprocess
-    import sys
-    repo = Path(__file__).resolve().parents[1]
-    env = source_env()
     out = tmp_path / "run"
-    proc = subprocess.run([sys.executable, "-m", "mavts_plant.study.sim_cli", "--scenario", "hover", "--controller",
-                           "baseline", "--seed", "4", "--actuator-tau", "0.021", "--out", str(out), "--plots"],
-                          capture_output=True, text=True, env=env, cwd=repo, timeout=300)
+    proc = run_module("mavts_plant.study.sim_cli", "--scenario", "hover", "--controller", "baseline", "--seed", "4",
+                      "--actuator-tau", "0.021", "--out", str(out), "--plots", timeout_s=300)
     assert proc.returncode == 0, proc.stderr
     m = json.loads((out / "metrics.json").read_text())
     for key in REQUIRED_METRICS:
@@ -197,14 +186,14 @@ def test_bench_plant_only_writes_the_figures_json(tmp_path):
         assert f["value"] > 0.0 and isinstance(f["unit"], str) and f["target"]
 
 
-def test_tube_mpc_paper_scenario_at_the_paper_actuator_time_constant(airframe):
+def test_tube_mpc_paper_scenario_at_the_paper_actuator_time_constant(paper_airframe):
     """The paper's 20 s scenario as printed (start tilt 0.8442), T_a = 0.041 s, seed 0.
 
     Goal reached within c1, c2; obstacle kept clear; the COM inside its tube; every
     constraint held (docs/study_results.md).
     """
     _core_controller_or_skip("tube_mpc")
-    m = compute_metrics(simulate(airframe, load_scenario("paper"),
+    m = compute_metrics(simulate(paper_airframe, load_scenario("paper"),
                                  SimulationSettings(controller="tube_mpc", seed=0), plant_cache=_PLANTS))
     assert m["stable"], m
     assert m["min_obstacle_clearance_m"] > 0.0
@@ -212,10 +201,10 @@ def test_tube_mpc_paper_scenario_at_the_paper_actuator_time_constant(airframe):
     assert m["constraints_fulfilled"], m["constraints"]
 
 
-def test_attitude_tracking_metrics_measure_lemma_3(airframe):
+def test_attitude_tracking_metrics_measure_lemma_3(paper_airframe):
     """A known tilt error of vehicle 1 gives |(R_1 - R_bar_1) e3| = 2 sin(theta/2) and |dF| = T_1 times that."""
     from mavts_controller.so3 import exp_so3
-    result = _hold_run(airframe, scenario_from_dict(HOVER_STILL))
+    result = _hold_run(paper_airframe, scenario_from_dict(HOVER_STILL))
     theta = 0.1
     s = result.series
     s.vehicle_rotation[:, 0] = np.einsum("tij,jk->tik", s.vehicle_rotation_cmd[:, 0], exp_so3([theta, 0.0, 0.0]))
@@ -226,18 +215,17 @@ def test_attitude_tracking_metrics_measure_lemma_3(airframe):
     T_1 = float(s.thrust_cmd_N[0, 0])
     assert tracking["force_error_max_N"] == pytest.approx(T_1 * chord, rel=1e-9)
     assert tracking["force_error_window_max_N"] == pytest.approx(T_1 * chord, rel=1e-9)  # constant error
-    n, T_m = s.thrust_cmd_N.shape[1], airframe.vehicle.max_thrust_N
+    n, T_m = s.thrust_cmd_N.shape[1], paper_airframe.vehicle.max_thrust_N
     assert tracking["delta_R_equivalent_force"] == pytest.approx(T_1 * chord / (n * T_m), rel=1e-9)
     assert tracking["torque_error_max_Nm"] > 0.0
 
 
-def test_offline_controller_sees_the_scenario_like_the_hil_node():
+def test_offline_controller_sees_the_scenario_like_the_hil_node(prototype_airframe):
     """One conversion for both: the scenario's band, rate bound and L_c, and a wrench set for that band."""
-    from mavts_controller.airframe import load_airframe
     from mavts_controller.controller_setup import airframe_with_state_limits
     from mavts_plant.study.controllers import airframe_for_scenario, build_controller
 
-    prototype = load_airframe("prototype_3quad")
+    prototype = prototype_airframe
     realised = load_scenario("hil_demo").realise(0)
     offline = airframe_for_scenario(prototype, realised)
     cons = realised.scenario.constraints

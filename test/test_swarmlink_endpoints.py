@@ -275,12 +275,9 @@ def test_open_bus_configuration(tmp_path: Path) -> None:
     assert not any(m.is_rx for m in logged)
 
 
-@pytest.mark.vcan
-@pytest.mark.skipif(not socketcan_available("vcan0"),
-                    reason="vcan0 does not exist (no vcan kernel module here; see scripts/vcan_up.sh)")
-def test_link_over_vcan0() -> None:
+def test_link_over_vcan0(vcan0: str) -> None:
     with ExitStack() as stack:
-        rig = Rig(stack, interface="socketcan", channel="vcan0")
+        rig = Rig(stack, interface="socketcan", channel=vcan0)
         for _ in range(30):
             rig.step()
         assert all(v.last_setpoint_tick == rig.link.next_tick - 1 for v in rig.vehicles.values())

@@ -6,14 +6,11 @@ from pathlib import Path
 
 import pytest
 
-pytestmark = pytest.mark.ros
-rclpy = pytest.importorskip("rclpy", reason="rclpy comes with the ROS environment (scripts/mavts test)")
+from ros_harness import node_under_test, spin_until  # first: skips this module where rclpy is missing
+from mavts_controller.nodes.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS
+from mavts_swarmlink.tools.decode_cli import decode
 
-from mavts_controller.nodes.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS  # noqa: E402
-from mavts_swarmlink.tools.decode_cli import decode  # noqa: E402
-from ros_harness import client_node, installed_executable, node_process, spin_until  # noqa: E402
-
-from mavts_msgs.msg import (  # noqa: E402
+from mavts_msgs.msg import (
     FlightMode,
     LinkHealthArray,
     LoadReference,
@@ -48,11 +45,9 @@ def plant_states() -> VehicleTelemetryArray:
 
 def test_setpoints_cross_the_bus_and_silence_triggers_failsafe(ros_env: dict[str, str], tmp_path: Path) -> None:
     can_log = tmp_path / "can.log"
-    command = [installed_executable(ros_env, "mavts_swarmlink", "swarmlink_hil"), "--ros-args", "-r", "__ns:=/s",
-               "-p", f"can_log_path:={can_log}", "-p", "can_channel:=test_swarmlink_nodes"]
-    log = tmp_path / "swarmlink_hil.log"
-    with node_process(command, ros_env, log) as process, \
-            client_node("swarmlink_test_client", int(ros_env["ROS_DOMAIN_ID"])) as (node, executor):
+    parameters = {"can_log_path": str(can_log), "can_channel": "test_swarmlink_nodes"}
+    with node_under_test(ros_env, tmp_path, "mavts_swarmlink", "swarmlink_hil", "/s",
+                         parameters) as (process, log, node, executor):
         vehicle_commands: list[VehicleSetpointArray] = []
         telemetry: list[VehicleTelemetryArray] = []
         health: list[LinkHealthArray] = []

@@ -16,9 +16,8 @@ from mavts_swarmlink.load_link import LinkConfig, LoadLink
 from mavts_swarmlink.protocol import FlightMode
 from mavts_swarmlink.tools import decode_cli
 from mavts_swarmlink.vehicle_endpoint import VehicleConfig, VehicleEndpoint, VehicleReport
-from support.project import source_env
+from support.project import REPO, run_module
 
-REPO = Path(__file__).resolve().parent.parent
 SPEC = REPO / "mavts_swarmlink" / "docs" / "swarmlink.md"
 REPORT = VehicleReport((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 10.0)
 
@@ -160,10 +159,8 @@ def test_examples_decode_with_cantools_to_their_description() -> None:
 
 
 def test_bench_writes_its_figures(tmp_path: Path) -> None:
-    env = source_env()
     out = tmp_path / "bench.json"
-    result = subprocess.run([sys.executable, "-m", "mavts_swarmlink.tools.bench", "--repeats", "50", "--duration", "0.5",
-                             "--json", str(out)], capture_output=True, text=True, env=env, timeout=120)
+    result = run_module("mavts_swarmlink.tools.bench", "--repeats", "50", "--duration", "0.5", "--json", str(out))
     assert result.returncode == 0, result.stderr
     figures = json.loads(out.read_text())["figures"]
     assert set(figures) == {"tick_codec_median_us", "bus_load_6_vehicles_percent", "frames_lost_200hz"}

@@ -5,7 +5,6 @@ import math
 
 import numpy as np
 import pytest
-from mavts_controller.airframe import build_system_model, load_airframe
 from mavts_controller.feedback import NominalPoint, ancillary_wrench_arrays
 from mavts_controller.lipschitz import eta1, eta2, lipschitz_L1, lipschitz_L3
 from mavts_controller.so3 import attitude_error, exp_so3
@@ -24,11 +23,9 @@ E3 = np.array([0.0, 0.0, 1.0])
 
 
 @pytest.fixture(scope="module")
-def six():
-    a = load_airframe("paper_6quad")
-    m = build_system_model(a)
-    ws = admissible_wrench_set(m, a)
-    return a, m, ws, tube_analysis(m, a, ws)
+def six(paper_airframe, paper_model):
+    ws = admissible_wrench_set(paper_model, paper_airframe)
+    return paper_airframe, paper_model, ws, tube_analysis(paper_model, paper_airframe, ws)
 
 
 @pytest.mark.parametrize("which", ["L1", "L3"])

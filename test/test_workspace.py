@@ -10,11 +10,10 @@ import types
 from pathlib import Path
 
 import pytest
-from support.project import PYTHON_PACKAGES
+from support.project import PYTHON_PACKAGES, REPO, TEST_DIR
 
-REPO = Path(__file__).resolve().parent.parent
 MAVTS = REPO / "scripts" / "mavts"
-SUPPORT = Path(__file__).resolve().parent / "support"
+SUPPORT = TEST_DIR / "support"
 MESSAGE_TIMEOUT_S = 20.0
 
 
@@ -100,7 +99,6 @@ def test_workspace_src_reaches_the_four_packages() -> None:
         assert (REPO / "ros2_ws" / "src" / package / "package.xml").is_file()
 
 
-@pytest.mark.ros
 def test_generated_message_round_trips_between_two_processes(ros_env: dict[str, str]) -> None:
     topic = "/mavts_test/setpoints"
     listener = subprocess.Popen([sys.executable, str(SUPPORT / "setpoint_listener.py"), topic, str(MESSAGE_TIMEOUT_S)],
@@ -124,7 +122,6 @@ def test_generated_message_round_trips_between_two_processes(ros_env: dict[str, 
     assert message["setpoints"][0]["attitude_wxyz"] == pytest.approx([0.5, 0.5, -0.5, 0.5])
 
 
-@pytest.mark.ros
 def test_activate_gives_localhost_discovery_and_the_overlay(ros_env: dict[str, str]) -> None:
     assert ros_env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
     assert "mavts_msgs" in ros_env["AMENT_PREFIX_PATH"]

@@ -95,10 +95,9 @@ def test_hover_band_with_margin_is_inside_S5(setup):
         assert ws.contains(F_grown, np.zeros(3), tol=1e-9)
 
 
-def test_paper_set_cannot_hold_the_tilted_load():
+def test_paper_set_cannot_hold_the_tilted_load(paper_airframe, paper_model):
     """PAPER-NOTES 2: with S5 = 35 N the hover force of the band (~69 N lateral) is outside."""
-    a = load_airframe("paper_6quad")
-    m = build_system_model(a)
+    a, m = paper_airframe, paper_model
     paper = paper_wrench_set(m)
     R0 = exp_so3(math.acos(0.8) * np.array([1.0, 0.0, 0.0]))
     assert not paper.contains(hover_force_N(R0, m.weight_N), np.zeros(3))
@@ -108,9 +107,8 @@ def test_paper_set_cannot_hold_the_tilted_load():
     assert 13.0 < tau_sup < 15.2
 
 
-def test_unreachable_force_cylinder_raises():
-    a = load_airframe("paper_6quad")
-    m = build_system_model(a)
+def test_unreachable_force_cylinder_raises(paper_airframe, paper_model):
+    a, m = paper_airframe, paper_model
     with pytest.raises(ValueError, match=r"not reachable inside U_T .*bound >= 0"):
         max_torque_radius(m, a, 120.0, 30.0, m.weight_N)
 

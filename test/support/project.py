@@ -1,14 +1,22 @@
-"""Where the project's sources are, and the environment a child Python needs to import them (no ROS)."""
+"""Where the project's sources are, and the environments a child process needs to import them."""
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
+from collections.abc import Mapping
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
+TEST_DIR = REPO / "test"
 PYTHON_PACKAGES = ("mavts_controller", "mavts_plant", "mavts_swarmlink", "mavts_bringup")
 """The ament_python packages; each is ``REPO/<name>/<name>``."""
 ROS_SIDE_PACKAGES = ("mavts_bringup",)
 """Packages that are ROS throughout (the bring-up); the others are ROS only in their ``nodes/`` folders."""
+FALLBACK_PACKAGE = "mavts_ros2_fallback"
+"""The fallback ``ros2`` command's package, ``REPO/tools/ros2_fallback/<name>``."""
+ACTIVATE_TIMEOUT_S = 60.0
+CHILD_TIMEOUT_S = 120.0
 
 
 def source_pythonpath() -> str:
@@ -21,9 +29,25 @@ def source_env(**extra: str) -> dict[str, str]:
     return dict(os.environ, PYTHONPATH=source_pythonpath(), **extra)
 
 
-def package_modules(package: str) -> dict[str, Path]:
-    """Dotted module name -> file, for every module of ``package`` (subpackages included)."""
-    root = REPO / package
+def run_module(module: str, *args: str, timeout_s: float = CHILD_TIMEOUT_S,
+               env: Mapping[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    """``python -m module args`` from the repository root (``env`` default: :func:`source_env`), output captured."""
+    return subprocess.run([sys.executable, "-m", module, *args], capture_output=True, text=True, cwd=REPO,
+                          env=dict(source_env() if env is None else env), timeout=timeout_s)
+
+
+def activated_env(base: Mapping[str, str] | None = None) -> dict[str, str]:
+    """``base`` (default: this process's environment) after ``source scripts/activate`` without set-up."""
+    script = REPO / "scripts" / "activate"
+    dump = subprocess.run(["bash", "-c", f"MAVTS_ACTIVATE_NO_SETUP=1 source '{script}' >/dev/null && env -0"],
+                          env=None if base is None else dict(base), check=True, capture_output=True,
+                          timeout=ACTIVATE_TIMEOUT_S).stdout.decode()
+    return dict(item.split("=", 1) for item in dump.split("\0") if "=" in item)
+
+
+def package_modules(package: str, root: Path | None = None) -> dict[str, Path]:
+    """Dotted module name -> file, for every module of ``package`` in ``root/package`` (default ``REPO/package``)."""
+    root = REPO / package if root is None else root
     modules = {}
     for path in sorted((root / package).rglob("*.py")):
         parts = path.relative_to(root).with_suffix("").parts
