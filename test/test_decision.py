@@ -13,7 +13,8 @@ from mavts_controller.decision import (
     rotation_from_goal_quaternion,
 )
 from mavts_controller.so3 import exp_so3, quaternion_from_rotation
-from mavts_controller.state import LoadState
+from mavts_controller.state import LOAD_REFERENCE_MODES, LoadState
+from mavts_swarmlink import protocol
 from support.paper import PAPER_GOAL_ROTATION
 
 LIMITS = DecisionLimits(obstacles=(Obstacle(center_m=(1.0, 0.0, 5.0), radius_m=1.5),), obstacle_margin_m=0.3)
@@ -170,3 +171,10 @@ def test_takeoff_and_landing_references_lead_by_a_bounded_height() -> None:
     assert logic.request_mode(FlightMode.LANDING).accepted
     reference = logic.reference()
     np.testing.assert_allclose(reference.position_m, (3.0, 0.0, 2.5))  # down where it is, 0.5 m lead
+
+
+def test_flight_modes_name_each_reference_mode_and_match_the_wire_enum() -> None:
+    """The decision core and Swarmlink each define the modes (neither imports the other): they must agree."""
+    assert tuple(mode.reference_mode for mode in FlightMode) == LOAD_REFERENCE_MODES
+    assert [(m.name, int(m)) for m in FlightMode] == [(m.name, int(m)) for m in protocol.FlightMode]
+    assert FlightMode(2) is FlightMode.FLIGHT and FlightMode.FLIGHT.reference_mode == "flight"

@@ -134,3 +134,14 @@ def test_sim_cli_usage_error_exits_2(tmp_path):
     proc = _run_cli("mavts_plant.study.sim_cli", ["--controller", "pid", "--out", str(tmp_path / "o")])
     assert proc.returncode == 2
     assert "invalid choice" in proc.stderr
+
+
+@pytest.mark.parametrize("module, extra", [("mavts_plant.study.sim_cli", ["--controller", "baseline"]),
+                                           ("mavts_plant.study.compare", [])])
+def test_out_that_is_a_file_exits_2_and_keeps_it(tmp_path, module, extra):
+    out = tmp_path / "not_a_dir"
+    out.write_text("keep")
+    proc = run_module(module, "--scenario", "short", "--out", str(out), *extra)
+    assert proc.returncode == 2, proc.stderr
+    assert f"--out {out} exists and is not a directory" in proc.stderr
+    assert out.read_text() == "keep"

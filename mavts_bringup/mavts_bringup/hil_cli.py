@@ -19,12 +19,10 @@ from __future__ import annotations
 import argparse
 import ctypes
 import functools
-import json
 import os
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,6 +42,7 @@ from mavts_bringup.hil_graph import (
     graph_nodes,
 )
 from mavts_bringup.realtime import DEFAULT_PRIORITY, Scheduling, choose_scheduling, enter_realtime, parse_priority
+from mavts_plant.study.atomic_files import write_json_atomic
 
 EXIT_OK, EXIT_FLIGHT_FAILED, EXIT_BAD_INPUT, EXIT_NODE_CRASHED, EXIT_TIMEOUT = 0, 1, 2, 3, 4
 EXIT_INTERRUPTED = 130
@@ -240,20 +239,6 @@ class Interrupt:
 
     def __call__(self, signum: int, _frame: Any) -> None:
         self.signal = signum
-
-
-def write_json_atomic(path: Path, data: Any) -> None:
-    """JSON through a temporary file renamed into place: never a half-written file."""
-    fd, tmp = tempfile.mkstemp(dir=str(path.parent), prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as stream:
-            json.dump(data, stream, indent=2)
-            stream.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def child_environment(domain_id: int) -> dict[str, str]:

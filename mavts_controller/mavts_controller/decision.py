@@ -35,18 +35,26 @@ QUATERNION_NORM_TOLERANCE = 1e-3
 
 
 class FlightMode(enum.IntEnum):
-    """Flight modes; values equal the constants of mavts_msgs/FlightMode."""
+    """Flight modes; values equal the constants of mavts_msgs/FlightMode.
 
-    IDLE = 0
-    TAKEOFF = 1
-    FLIGHT = 2
-    HOLD = 3
-    LANDING = 4
+    Each member is declared with its :attr:`reference_mode`, the mode name carried by :class:`LoadReference`.
+    (Swarmlink's wire enum ``mavts_swarmlink.protocol.FlightMode`` has the same values; neither core imports the
+    other, and a test checks that the two agree.)
+    """
 
-    @property
-    def reference_mode(self) -> str:
-        """The mode name carried by :class:`LoadReference`."""
-        return ("idle", "take_off", "flight", "hold", "landing")[int(self)]
+    reference_mode: str
+
+    def __new__(cls, value: int, reference_mode: str) -> FlightMode:
+        member = int.__new__(cls, value)
+        member._value_ = value
+        member.reference_mode = reference_mode
+        return member
+
+    IDLE = 0, "idle"
+    TAKEOFF = 1, "take_off"
+    FLIGHT = 2, "flight"
+    HOLD = 3, "hold"
+    LANDING = 4, "landing"
 
 
 # Transitions an operator may request. TAKEOFF -> FLIGHT and LANDING -> IDLE

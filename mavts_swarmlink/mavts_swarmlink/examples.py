@@ -11,23 +11,10 @@ import argparse
 import math
 from pathlib import Path
 
+from mavts_swarmlink import frames
 from mavts_swarmlink.busload import budget, format_budget, stuffed_length, worst_case_bits
 from mavts_swarmlink.codec import default_codec
 from mavts_swarmlink.dbcgen import message_name
-from mavts_swarmlink.frames import (
-    Command,
-    EStop,
-    Frame,
-    Heartbeat,
-    Setpoint,
-    Telemetry,
-    encode_command,
-    encode_estop,
-    encode_heartbeat,
-    encode_setpoint,
-    encode_telemetry,
-    encode_tick,
-)
 from mavts_swarmlink.protocol import (
     BROADCAST_NODE_ID,
     LOAD_NODE_ID,
@@ -47,27 +34,28 @@ BUDGET_END = "<!-- budget:end -->"
 _YAW_30_DEG = (math.cos(math.radians(15.0)), 0.0, 0.0, math.sin(math.radians(15.0)))
 
 
-def example_frames() -> list[tuple[str, Frame]]:
+def example_frames() -> list[tuple[str, frames.Frame]]:
     """(what, frame) of one example of each frame kind."""
     codec = default_codec()
-    setpoint = Setpoint(3, _YAW_30_DEG, (0.2, -0.5, 1.0), 12.5)
-    telemetry = Telemetry(3, _YAW_30_DEG, (0.2, -0.5, 1.0), 12.5, StatusFlag.ARMED | StatusFlag.THRUST_SATURATED,
-                          FlightMode.FLIGHT, 1.234, 1001)
-    sp_att, sp_rate = encode_setpoint(codec, setpoint, 1001)
-    tm_att, tm_rate, tm_status = encode_telemetry(codec, telemetry, 5)
+    setpoint = frames.Setpoint(3, _YAW_30_DEG, (0.2, -0.5, 1.0), 12.5)
+    telemetry = frames.Telemetry(3, _YAW_30_DEG, (0.2, -0.5, 1.0), 12.5,
+                                 StatusFlag.ARMED | StatusFlag.THRUST_SATURATED, FlightMode.FLIGHT, 1.234, 1001)
+    sp_att, sp_rate = frames.encode_setpoint(codec, setpoint, 1001)
+    tm_att, tm_rate, tm_status = frames.encode_telemetry(codec, telemetry, 5)
     return [
-        ("emergency stop, all vehicles, CNT 0, code 1", encode_estop(codec, EStop(BROADCAST_NODE_ID, 1), 0)),
-        ("arm, FLIGHT, vehicle 3, CNT 2", encode_command(codec, Command(3, True, FlightMode.FLIGHT), 2)),
-        ("tick 1001", encode_tick(codec, 1001)),
+        ("emergency stop, all vehicles, CNT 0, code 1",
+         frames.encode_estop(codec, frames.EStop(BROADCAST_NODE_ID, 1), 0)),
+        ("arm, FLIGHT, vehicle 3, CNT 2", frames.encode_command(codec, frames.Command(3, True, FlightMode.FLIGHT), 2)),
+        ("tick 1001", frames.encode_tick(codec, 1001)),
         ("setpoint v3 tick 1001: yaw 30 deg", sp_att),
         ("setpoint v3 tick 1001: w = (0.2, -0.5, 1) rad/s, T = 12.5 N", sp_rate),
         ("telemetry v3 CNT 5: yaw 30 deg", tm_att),
         ("telemetry v3 CNT 5: w = (0.2, -0.5, 1) rad/s, T = 12.5 N", tm_rate),
         ("telemetry v3 CNT 5: ARMED + THRUST_SAT, FLIGHT, b_a* 1.234, tick 1001", tm_status),
         ("heartbeat load computer: NOMINAL, ARMED, 3600 s, CNT 7",
-         encode_heartbeat(codec, Heartbeat(LOAD_NODE_ID, Health.NOMINAL, NodeMode.ARMED, 3600), 7)),
+         frames.encode_heartbeat(codec, frames.Heartbeat(LOAD_NODE_ID, Health.NOMINAL, NodeMode.ARMED, 3600), 7)),
         ("heartbeat v3: CAUTION, FAILSAFE, 42 s, CNT 15",
-         encode_heartbeat(codec, Heartbeat(3, Health.CAUTION, NodeMode.FAILSAFE, 42), 15)),
+         frames.encode_heartbeat(codec, frames.Heartbeat(3, Health.CAUTION, NodeMode.FAILSAFE, 42), 15)),
     ]
 
 

@@ -12,16 +12,8 @@ from pathlib import Path
 from typing import Any
 
 from mavts_plant.study.controllers import ControllerUnavailable, build_controller, check_start_and_goal
-from mavts_plant.study.sim_cli import (
-    EXIT_BAD_INPUT,
-    EXIT_UNAVAILABLE,
-    METRICS_FILE,
-    SERIES_FILE,
-    add_common_arguments,
-    load_inputs,
-    save_series,
-    write_json_atomic,
-)
+from mavts_plant.study.atomic_files import write_json_atomic
+from mavts_plant.study.sim_cli import add_common_arguments, check_out_dir, input_error, load_inputs, write_run
 from mavts_plant.study.simulator import SimulationSettings, simulate, stderr_progress
 
 CONTROLLER_ORDER = ("baseline", "tube_mpc")
@@ -67,14 +59,9 @@ def main(argv: list[str] | None = None) -> int:
                     for c in CONTROLLER_ORDER}
         controllers = {c: build_controller(c, airframe, realised) for c in CONTROLLER_ORDER}
         check_start_and_goal(controllers["tube_mpc"], realised)
-        if args.out is not None and args.out.exists() and not args.out.is_dir():
-            raise ValueError(f"--out {args.out} exists and is not a directory")
-    except ValueError as exc:
-        print(f"mavts compare: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except ControllerUnavailable as exc:
-        print(f"mavts compare: error: {exc}", file=sys.stderr)
-        return EXIT_UNAVAILABLE
+        check_out_dir(args.out)
+    except (ValueError, ControllerUnavailable) as exc:
+        return input_error("mavts compare", exc)
 
     from mavts_plant.study.metrics import compute_metrics
     metrics: dict[str, dict[str, Any]] = {}
@@ -87,14 +74,7 @@ def main(argv: list[str] | None = None) -> int:
             sys.stderr.write("\n")
         metrics[c] = compute_metrics(result)
         if args.out is not None:
-            run_dir = args.out / c
-            run_dir.mkdir(parents=True, exist_ok=True)
-            (run_dir / METRICS_FILE).unlink(missing_ok=True)
-            save_series(run_dir / SERIES_FILE, result)
-            if args.plots:
-                from mavts_plant.study.plots import write_figures
-                metrics[c]["figures"] = [p.name for p in write_figures(result, run_dir)]
-            write_json_atomic(run_dir / METRICS_FILE, metrics[c])
+            write_run(args.out / c, result, metrics[c], args.plots)
     print(f"scenario {scenario.name}, seed {args.seed}, T_a {metrics['tube_mpc']['actuator_time_constant_s']} s")
     print(format_side_by_side(metrics))
     if args.out is not None:

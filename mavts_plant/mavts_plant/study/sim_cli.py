@@ -8,15 +8,14 @@ naming the field, and leaves no file that could pass for a result.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from mavts_plant.study.atomic_files import write_json_atomic
 from mavts_plant.study.controllers import ControllerUnavailable, build_controller, check_start_and_goal
 from mavts_plant.study.simulator import CONTROLLERS, SimulationSettings, simulate, stderr_progress
 
@@ -36,20 +35,6 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress line")
 
 
-def write_json_atomic(path: Path, data: Any) -> None:
-    """Write JSON through a temporary file and rename it into place (never a half-written file)."""
-    fd, tmp = tempfile.mkstemp(dir=str(path.parent), prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(data, fh, indent=2, sort_keys=False)
-            fh.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def load_inputs(config: str, scenario: str):
     """(airframe, scenario) or ValueError naming what is wrong."""
     from mavts_controller.airframe import load_airframe
@@ -59,6 +44,18 @@ def load_inputs(config: str, scenario: str):
     airframe = load_airframe(config)
     sc = load_scenario(scenario)
     return airframe, sc
+
+
+def check_out_dir(out: Path | None) -> None:
+    """ValueError when ``--out`` names something that exists and is not a directory."""
+    if out is not None and out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} exists and is not a directory")
+
+
+def input_error(prog: str, error: ValueError | ControllerUnavailable) -> int:
+    """Say what is wrong on stderr; the exit status: bad input 2, a controller the core does not provide 1."""
+    print(f"{prog}: error: {error}", file=sys.stderr)
+    return EXIT_UNAVAILABLE if isinstance(error, ControllerUnavailable) else EXIT_BAD_INPUT
 
 
 def save_series(path: Path, result) -> None:
@@ -71,6 +68,17 @@ def save_series(path: Path, result) -> None:
     tmp = path.with_name(f".{path.name}.tmp.npz")
     np.savez_compressed(tmp, **arrays)
     os.replace(tmp, path)
+
+
+def write_run(out_dir: Path, result, metrics: dict[str, Any], plots: bool) -> None:
+    """One run's files in ``out_dir``: the time series, the figures (with ``plots``) and, last, the metrics."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / METRICS_FILE).unlink(missing_ok=True)  # an old result must not survive a new run
+    save_series(out_dir / SERIES_FILE, result)
+    if plots:
+        from mavts_plant.study.plots import write_figures
+        metrics["figures"] = [p.name for p in write_figures(result, out_dir)]
+    write_json_atomic(out_dir / METRICS_FILE, metrics)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -92,30 +100,19 @@ def main(argv: list[str] | None = None) -> int:
         realised = scenario.realise(args.seed)
         controller = build_controller(args.controller, airframe, realised)
         check_start_and_goal(controller, realised)
-        if args.out.exists() and not args.out.is_dir():
-            raise ValueError(f"--out {args.out} exists and is not a directory")
-    except ValueError as exc:
-        print(f"mavts sim: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except ControllerUnavailable as exc:
-        print(f"mavts sim: error: {exc}", file=sys.stderr)
-        return EXIT_UNAVAILABLE
+        check_out_dir(args.out)
+    except (ValueError, ControllerUnavailable) as exc:
+        return input_error("mavts sim", exc)
 
     args.out.mkdir(parents=True, exist_ok=True)
-    stale = args.out / METRICS_FILE
-    if stale.exists():
-        stale.unlink()  # an old result must not survive a new (possibly failing) run
+    (args.out / METRICS_FILE).unlink(missing_ok=True)  # not even a failing run may leave an old result behind
     progress = None if args.quiet else stderr_progress(f"sim {scenario.name}/{args.controller} seed {args.seed}")
     result = simulate(airframe, scenario, settings, controller=controller, progress=progress)
     if progress is not None:
         sys.stderr.write("\n")
     from mavts_plant.study.metrics import compute_metrics
     metrics = compute_metrics(result)
-    save_series(args.out / SERIES_FILE, result)
-    if args.plots:
-        from mavts_plant.study.plots import write_figures
-        metrics["figures"] = [p.name for p in write_figures(result, args.out)]
-    write_json_atomic(args.out / METRICS_FILE, metrics)
+    write_run(args.out, result, metrics, args.plots)
     print(format_summary(metrics))
     return 0
 
