@@ -99,8 +99,10 @@ def ros_env() -> dict[str, str]:
 
 @pytest.fixture
 def rclpy() -> ModuleType:
-    """rclpy, for a test that uses it (or imports node modules) in this process."""
-    return pytest.importorskip("rclpy", reason="rclpy comes with the ROS environment (scripts/mavts test)")
+    """rclpy, for a test that uses it (or imports node modules) in this process; skipped where it is missing."""
+    from ros_harness import rclpy as module
+
+    return module
 
 
 @pytest.fixture

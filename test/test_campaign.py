@@ -5,7 +5,7 @@ import json
 
 import pytest
 from mavts_plant.study.campaign import format_table, parse_sweep, parse_taus, summarise
-from support.project import run_module
+from support.project import UNKNOWN_NAMES, assert_refused_before_writing, run_module
 
 
 def _metrics(seed, stable=True, fulfilled=True, clearance=0.5, ratio=0.4, pos=0.05, att=0.02, tilt=0.01):
@@ -49,17 +49,13 @@ def _run(args, tmp_path):
 
 
 @pytest.mark.parametrize("extra, message", [
+    *UNKNOWN_NAMES,
     (["--actuator-tau", "0.04,abc"], "actuator-tau"),
     (["--trials", "0"], "--trials"),
-    (["--scenario", "nope"], "nope"),
     (["--workers", "0"], "--workers"),
 ])
 def test_campaign_bad_input_exits_2_and_writes_nothing(tmp_path, extra, message):
-    out = tmp_path / "camp"
-    proc = _run(["--out", str(out), *extra], tmp_path)
-    assert proc.returncode == 2, proc.stderr
-    assert message in proc.stderr
-    assert not out.exists()
+    assert_refused_before_writing("mavts_plant.study.campaign", *extra, out=tmp_path / "camp", message=message)
 
 
 @pytest.mark.slow

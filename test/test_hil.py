@@ -12,7 +12,6 @@
 """
 from __future__ import annotations
 
-import ast
 import json
 import os
 import signal
@@ -33,8 +32,9 @@ from mavts_bringup.hil_graph import (
     parse_can,
 )
 from mavts_bringup.realtime import CONTROL_PATH_EXECUTABLES, choose_scheduling
+from support.imports import imported_names, is_ros_import
 from support.processes import find_installed, group_alive
-from support.project import REPO, TEST_DIR, run_module
+from support.project import REPO, TEST_DIR, UNKNOWN_NAMES, assert_refused_before_writing
 
 STANDIN = TEST_DIR / "support" / "hil_standin.py"
 LAUNCH_FILE = REPO / "mavts_bringup" / "launch" / "hil.launch.py"
@@ -120,8 +120,7 @@ def wait_for(predicate, timeout_s: float, what: str) -> None:
 
 # ----------------------------------------------------------------------------- no ROS needed
 @pytest.mark.parametrize("args, message", [
-    (["--config", "no_such_airframe"], "no_such_airframe"),
-    (["--scenario", "no_such_scenario"], "no_such_scenario"),
+    *UNKNOWN_NAMES,
     (["--can", "udp_multicast"], "--can"),
     (["--can", "socketcan:"], "channel"),
     (["--seed", "-1"], "--seed"),
@@ -133,11 +132,7 @@ def wait_for(predicate, timeout_s: float, what: str) -> None:
     (["--realtime-priority", "fast"], "--realtime-priority"),
 ])
 def test_bad_input_exits_2_before_starting(tmp_path: Path, args: list[str], message: str) -> None:
-    out = tmp_path / "run"
-    result = run_module("mavts_bringup.hil_cli", *args, "--out", str(out), timeout_s=60)
-    assert result.returncode == 2, result.stderr
-    assert message in result.stderr
-    assert not out.exists(), "nothing may be written (or started) on bad input"
+    assert_refused_before_writing("mavts_bringup.hil_cli", *args, out=tmp_path / "run", message=message, timeout_s=60)
 
 
 def test_can_choice_parsing() -> None:
@@ -208,10 +203,8 @@ def test_launch_file_builds_the_same_graph(tmp_path: Path, monkeypatch: pytest.M
     with pytest.raises(ValueError, match="--realtime-priority"):
         opaque[0].kwargs["function"]({**context, "realtime_priority": "fast"})
     # No ROS or launch import sneaks into the orchestrator.
-    tree = ast.parse((REPO / "mavts_bringup" / "mavts_bringup" / "hil_cli.py").read_text())
-    imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)} | \
-        {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
-    assert not {m for m in imported if m and m.split(".")[0] in ("rclpy", "launch", "launch_ros", "mavts_msgs")}
+    hil_cli = REPO / "mavts_bringup" / "mavts_bringup" / "hil_cli.py"
+    assert [name for name in imported_names(hil_cli, "mavts_bringup.hil_cli") if is_ros_import(name)] == []
 
 
 NODE_PARAMETER_TABLES = {  # executable -> modules whose PARAMETERS the process declares

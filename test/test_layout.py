@@ -15,6 +15,7 @@ from __future__ import annotations
 import ast
 import subprocess
 import sys
+import textwrap
 from pathlib import Path
 
 import pytest
@@ -135,24 +136,42 @@ def test_no_node_module_imports_another() -> None:
 
 # ----------------------------------------------------------------------------- the checkers can fail
 
-def _write(root: Path, files: dict[str, str]) -> dict[str, Path]:
-    modules = {}
-    for name, text in files.items():
+MODULE_HEADER = "# module "
+
+
+def _write(root: Path, tree: str) -> dict[str, Path]:
+    """Write the modules of ``tree`` under ``root``: each starts with a line ``# module dotted.name``."""
+    modules: dict[str, list[str]] = {}
+    for line in textwrap.dedent(tree).strip().splitlines():
+        if line.startswith(MODULE_HEADER):
+            current = modules.setdefault(line[len(MODULE_HEADER):].strip(), [])
+        else:
+            current.append(line)
+    paths = {}
+    for name, lines in modules.items():
         path = root / (name.replace(".", "/") + ".py")
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(text)
-        modules[name] = path
-    return modules
+        path.write_text("\n".join(lines) + "\n")
+        paths[name] = path
+    return paths
 
 
 def test_the_layering_check_finds_ros_in_a_function_and_under_type_checking(tmp_path: Path) -> None:
-    modules = _write(tmp_path, {
-        "mavts_plant.core_a": "def f():\n    import rclpy\n",
-        "mavts_plant.core_b": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from mavts_msgs.msg import LoadState\n",
-        "mavts_plant.core_c": "from mavts_plant.nodes import plant_node\n",
-        "mavts_plant.nodes.plant_node": "import rclpy\n",
-        "mavts_plant.clean": "import numpy\n",
-    })
+    modules = _write(tmp_path, """
+        # module mavts_plant.core_a
+        def f():
+            import rclpy
+        # module mavts_plant.core_b
+        from typing import TYPE_CHECKING
+        if TYPE_CHECKING:
+            from mavts_msgs.msg import LoadState
+        # module mavts_plant.core_c
+        from mavts_plant.nodes import plant_node
+        # module mavts_plant.nodes.plant_node
+        import rclpy
+        # module mavts_plant.clean
+        import numpy
+        """)
     assert layering_violations(modules) == [
         "mavts_plant.core_a imports rclpy",
         "mavts_plant.core_b imports mavts_msgs.msg",
@@ -163,23 +182,37 @@ def test_the_layering_check_finds_ros_in_a_function_and_under_type_checking(tmp_
 
 
 def test_the_cycle_check_finds_a_cycle_through_a_function_level_import(tmp_path: Path) -> None:
-    modules = _write(tmp_path, {
-        "mavts_controller.a": "from mavts_controller.b import x\n",
-        "mavts_controller.b": "def x():\n    from mavts_controller import c\n",
-        "mavts_controller.c": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from mavts_controller.a import y\n",
-        "mavts_controller.d": "from mavts_controller.a import y\n",
-    })
+    modules = _write(tmp_path, """
+        # module mavts_controller.a
+        from mavts_controller.b import x
+        # module mavts_controller.b
+        def x():
+            from mavts_controller import c
+        # module mavts_controller.c
+        from typing import TYPE_CHECKING
+        if TYPE_CHECKING:
+            from mavts_controller.a import y
+        # module mavts_controller.d
+        from mavts_controller.a import y
+        """)
     assert cycles(import_graph(modules)) == [["mavts_controller.a", "mavts_controller.b", "mavts_controller.c"]]
 
 
 def test_the_node_check_finds_a_node_importing_a_node(tmp_path: Path) -> None:
-    modules = _write(tmp_path, {
-        "mavts_swarmlink.nodes.one": "from rclpy.node import Node\nclass One(Node):\n    pass\n",
-        "mavts_swarmlink.nodes.two": "import rclpy.node\nfrom mavts_swarmlink.nodes.one import One\n"
-                                     "class Two(rclpy.node.Node):\n    pass\n",
-        "mavts_swarmlink.nodes.both": "from mavts_swarmlink.nodes.one import One\n"
-                                      "from mavts_swarmlink.nodes.two import Two\n",
-    })
+    modules = _write(tmp_path, """
+        # module mavts_swarmlink.nodes.one
+        from rclpy.node import Node
+        class One(Node):
+            pass
+        # module mavts_swarmlink.nodes.two
+        import rclpy.node
+        from mavts_swarmlink.nodes.one import One
+        class Two(rclpy.node.Node):
+            pass
+        # module mavts_swarmlink.nodes.both
+        from mavts_swarmlink.nodes.one import One
+        from mavts_swarmlink.nodes.two import Two
+        """)
     assert node_to_node_imports(modules) == ["mavts_swarmlink.nodes.two imports mavts_swarmlink.nodes.one"]
 
 

@@ -33,33 +33,41 @@ TALKER_RATE_HZ = 20.0
 HZ_LOW, HZ_HIGH = 14.0, 26.0
 HZ_REPORTS_WANTED = 2
 
-# The end of every publisher script: say it is up, then spin until Ctrl-C.
-SPIN_UNTIL_STOPPED = textwrap.dedent(f"""\
-    print({READY_LINE!r}, flush=True)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    """)
 
-TALKER = textwrap.dedent("""\
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
+def publisher_script(node_name: str, imports: str, body: str) -> str:
+    """A script for node ``node_name``: ``imports``, then ``body`` (its publishers and timers), then it prints
+    the ready line and spins until Ctrl-C."""
+    head = textwrap.dedent(imports) + textwrap.dedent(f"""\
+        import rclpy
+        from rclpy.executors import ExternalShutdownException
+
+        rclpy.init()
+        node = rclpy.create_node({node_name!r})
+        """)
+    tail = textwrap.dedent(f"""\
+        print({READY_LINE!r}, flush=True)
+        try:
+            rclpy.spin(node)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        finally:
+            node.destroy_node()
+            rclpy.try_shutdown()
+        """)
+    return head + textwrap.dedent(body) + tail
+
+
+TALKER = publisher_script("fallback_test_talker", """\
     from std_msgs.msg import String
     from geometry_msgs.msg import PoseStamped
-
-    rclpy.init()
-    node = rclpy.create_node("fallback_test_talker")
+    """, f"""\
     pub_s = node.create_publisher(String, "fallback_chatter", 10)
     pub_p = node.create_publisher(PoseStamped, "fallback_pose", 10)
     count = [0]
 
     def tick():
         count[0] += 1
-        pub_s.publish(String(data=f"hello fallback {count[0]}"))
+        pub_s.publish(String(data=f"hello fallback {{count[0]}}"))
         m = PoseStamped()
         m.header.frame_id = "world"
         m.header.stamp.sec = 42
@@ -67,8 +75,20 @@ TALKER = textwrap.dedent("""\
         m.pose.orientation.w = 1.0
         pub_p.publish(m)
 
-    node.create_timer(1.0 / RATE_HZ, tick)
-    """).replace("RATE_HZ", repr(TALKER_RATE_HZ)) + SPIN_UNTIL_STOPPED
+    node.create_timer(1.0 / {TALKER_RATE_HZ!r}, tick)
+    """)
+
+LOAD_STATE_TALKER = publisher_script("fallback_test_load_state", """\
+    from mavts_msgs.msg import LoadState
+    """, """\
+    pub = node.create_publisher(LoadState, "fallback_load_state", 10)
+    msg = LoadState()
+    msg.header.frame_id = "world"
+    msg.pose.position.z = -1.25
+    msg.linear_velocity.x, msg.linear_velocity.y, msg.linear_velocity.z = 0.5, -0.25, 1.0
+    msg.angular_velocity.z = 0.125
+    node.create_timer(0.05, lambda: pub.publish(msg))
+    """)
 
 LISTENER = textwrap.dedent("""\
     import sys
@@ -88,22 +108,6 @@ LISTENER = textwrap.dedent("""\
     node.destroy_node()
     rclpy.try_shutdown()
     """).replace("READY_LINE", READY_LINE)
-
-LOAD_STATE_TALKER = textwrap.dedent("""\
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-    from mavts_msgs.msg import LoadState
-
-    rclpy.init()
-    node = rclpy.create_node("fallback_test_load_state")
-    pub = node.create_publisher(LoadState, "fallback_load_state", 10)
-    msg = LoadState()
-    msg.header.frame_id = "world"
-    msg.pose.position.z = -1.25
-    msg.linear_velocity.x, msg.linear_velocity.y, msg.linear_velocity.z = 0.5, -0.25, 1.0
-    msg.angular_velocity.z = 0.125
-    node.create_timer(0.05, lambda: pub.publish(msg))
-    """) + SPIN_UNTIL_STOPPED
 
 
 def with_fallback(env: dict[str, str]) -> dict[str, str]:

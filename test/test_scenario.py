@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import copy
-import subprocess
 
 import numpy as np
 import pytest
@@ -10,7 +9,7 @@ import yaml
 from mavts_controller.so3 import exp_so3
 from mavts_plant.scenario import SCENARIO_NAMES, load_scenario, scenario_from_dict
 from support.paper import PAPER_GOAL_ROTATION
-from support.project import run_module
+from support.project import UNKNOWN_NAMES, assert_refused_before_writing, run_module
 
 PAPER_DICT = {
     "name": "t", "duration_s": 20.0,
@@ -103,13 +102,8 @@ def test_unknown_name_and_malformed_yaml(tmp_path):
         load_scenario(str(bad))
 
 
-def _run_cli(module: str, args: list[str]) -> subprocess.CompletedProcess:
-    return run_module(module, *args)
-
-
 @pytest.mark.parametrize("extra, message", [
-    (["--config", "no_such_airframe"], "no_such_airframe"),
-    (["--scenario", "no_such_scenario"], "no_such_scenario"),
+    *UNKNOWN_NAMES,
     (["--scenario", "{bad}"], "malformed YAML"),
     (["--scenario", "{neg}"], "radius_m"),
     (["--scenario", "{inside}"], "inside obstacles"),
@@ -123,15 +117,12 @@ def test_sim_cli_bad_input_exits_2_and_writes_nothing(tmp_path, extra, message):
     inside = tmp_path / "inside.yaml"
     inside.write_text(yaml.safe_dump(_modified(("obstacles",), [{"center_m": [0, 0, 0], "radius_m": 0.5}])))
     extra = [e.format(bad=bad, neg=neg, inside=inside) for e in extra]
-    out = tmp_path / "out"
-    proc = _run_cli("mavts_plant.study.sim_cli", ["--controller", "baseline", "--out", str(out), *extra])
-    assert proc.returncode == 2, proc.stderr
-    assert message in proc.stderr
-    assert not out.exists()
+    assert_refused_before_writing("mavts_plant.study.sim_cli", "--controller", "baseline", *extra,
+                                  out=tmp_path / "out", message=message)
 
 
 def test_sim_cli_usage_error_exits_2(tmp_path):
-    proc = _run_cli("mavts_plant.study.sim_cli", ["--controller", "pid", "--out", str(tmp_path / "o")])
+    proc = run_module("mavts_plant.study.sim_cli", "--controller", "pid", "--out", str(tmp_path / "o"))
     assert proc.returncode == 2
     assert "invalid choice" in proc.stderr
 

@@ -9,7 +9,7 @@ from contextlib import redirect_stdout
 from pathlib import Path
 
 import pytest
-from mavts_swarmlink.bus import BusConfig, open_bus
+from mavts_swarmlink.bus import BusConfig, open_bus, socketcan_available
 from mavts_swarmlink.examples import example_frames, render_document
 from mavts_swarmlink.frames import Setpoint
 from mavts_swarmlink.load_link import LinkConfig, LoadLink
@@ -174,6 +174,6 @@ def test_vcan_up_script_reports_missing_vcan() -> None:
     script = REPO / "scripts" / "vcan_up.sh"
     result = subprocess.run(["bash", str(script), "--check", "vcan_never_there9"], capture_output=True, text=True)
     assert result.returncode == 1 and "does not exist" in result.stdout
-    if not Path("/sys/class/net/vcan0").exists():
+    if not socketcan_available("vcan0"):
         result = subprocess.run(["bash", str(script)], capture_output=True, text=True)
         assert result.returncode == 1 and ("vcan" in result.stderr)

@@ -36,6 +36,20 @@ def run_module(module: str, *args: str, timeout_s: float = CHILD_TIMEOUT_S,
                           env=dict(source_env() if env is None else env), timeout=timeout_s)
 
 
+UNKNOWN_NAMES = [(["--config", "no_such_airframe"], "no_such_airframe"),
+                 (["--scenario", "no_such_scenario"], "no_such_scenario")]
+"""(arguments, what stderr must name) for the airframe and scenario options every run command takes."""
+
+
+def assert_refused_before_writing(module: str, *args: str, out: Path, message: str,
+                                  timeout_s: float = CHILD_TIMEOUT_S) -> None:
+    """``python -m module args --out out`` exits 2 naming ``message`` on stderr, and nothing exists at ``out``."""
+    result = run_module(module, *args, "--out", str(out), timeout_s=timeout_s)
+    assert result.returncode == 2, result.stderr
+    assert message in result.stderr, result.stderr
+    assert not out.exists(), "nothing may be written (or started) on bad input"
+
+
 def activated_env(base: Mapping[str, str] | None = None) -> dict[str, str]:
     """``base`` (default: this process's environment) after ``source scripts/activate`` without set-up."""
     script = REPO / "scripts" / "activate"
