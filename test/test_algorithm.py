@@ -47,6 +47,7 @@ def vehicles(n: int) -> list[VehicleState]:
     return [VehicleState(np.eye(3), np.zeros(3), 0.0) for _ in range(n)]
 
 
+@pytest.mark.slow  # 12 s of the paper's scenario closed around the NMPC, per seed pair
 @pytest.mark.parametrize("scenario_seed, disturbance_seed", [(1, 11), (2, 22)])
 def test_paper_scenario_reaches_goal_within_constraints_and_tube(
         controller: TubeMpcController, scenario_seed: int, disturbance_seed: int) -> None:

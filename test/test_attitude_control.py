@@ -40,6 +40,7 @@ def test_converges_from_170_degrees(paper_airframe):
     assert np.all(np.diff(psi) < 1e-6)
 
 
+@pytest.mark.slow  # two 6 s simulations at 1 kHz in Python
 def test_rejects_bounded_disturbance_and_adapts(paper_airframe):
     a = paper_airframe
     rng = np.random.default_rng(SEED)

@@ -5,7 +5,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-
+import pytest
 from ros_harness import node_under_test, spin_until  # first: skips this module where rclpy is missing
 from mavts_controller.nodes.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS
 
@@ -38,6 +38,7 @@ def reference(mode: int, z_m: float, tilt_rad: float = 0.0) -> LoadReference:
     return message
 
 
+@pytest.mark.slow  # a take-off with the NMPC in the loop: about 15 s
 def test_controller_contract(ros_env: dict[str, str], tmp_path: Path) -> None:
     with node_under_test(ros_env, tmp_path, "mavts_controller", "controller", "/c",
                          {"tilt_cos_min": "0.95", "tilt_cos_max": "1.0"}) as (process, log, node, executor):

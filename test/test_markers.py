@@ -1,15 +1,13 @@
 """The ``ros`` and ``vcan`` markers are set by conftest from fixtures and imports, so no test can forget them.
 
-A throw-away suite with this directory's own conftest is collected in a child pytest: each of its tests is a
-way a test can need ROS (or not), and the selection ``-m ros`` must be exactly the ones that do.
+A throw-away suite is collected with this directory's own conftest: each of its tests is a way a test can need
+ROS (or not), and exactly the ones that do must carry the ``ros`` marker that ``-m "not ros"`` deselects.
 """
 from __future__ import annotations
 
-import os
-
 import pytest
 from support.imports import imports_ros
-from support.project import PYTHON_PACKAGES, REPO, TEST_DIR
+from support.project import TEST_DIR
 
 SYNTHETIC_SUITE = {
     "test_core": """
@@ -66,28 +64,21 @@ ALL_TESTS = ROS_TESTS | {"test_core.py::test_pure", "test_core.py::test_paper_fi
 
 
 @pytest.fixture
-def synthetic_suite(pytester: pytest.Pytester, monkeypatch: pytest.MonkeyPatch) -> pytest.Pytester:
+def marked(pytester: pytest.Pytester) -> dict[str, set[str]]:
+    """Collect the synthetic suite with this directory's conftest: test id -> names of its markers."""
     pytester.makeconftest((TEST_DIR / "conftest.py").read_text())
-    pytester.makepyfile(**{name: source for name, source in SYNTHETIC_SUITE.items()})
-    importable = [str(TEST_DIR), *(str(REPO / package) for package in PYTHON_PACKAGES)]
-    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([*importable, os.environ.get("PYTHONPATH", "")]))
-    return pytester
+    pytester.makepyfile(**SYNTHETIC_SUITE)
+    items, _ = pytester.inline_genitems("-p", "no:cacheprovider")
+    return {item.nodeid: {mark.name for mark in item.iter_markers()} for item in items}
 
 
-def collected(suite: pytest.Pytester, *args: str) -> set[str]:
-    result = suite.runpytest_subprocess("--collect-only", "-q", "-p", "no:cacheprovider", *args)
-    assert result.ret in (pytest.ExitCode.OK, pytest.ExitCode.NO_TESTS_COLLECTED), result.stdout.str()
-    return {line for line in result.stdout.lines if "::" in line}
+def test_conftest_marks_ros_from_fixtures_and_imports(marked: dict[str, set[str]]) -> None:
+    assert set(marked) == ALL_TESTS
+    assert {test for test, names in marked.items() if "ros" in names} == ROS_TESTS
 
 
-def test_conftest_marks_ros_from_fixtures_and_imports(synthetic_suite: pytest.Pytester) -> None:
-    assert collected(synthetic_suite) == ALL_TESTS
-    assert collected(synthetic_suite, "-m", "ros") == ROS_TESTS
-    assert collected(synthetic_suite, "-m", "not ros") == ALL_TESTS - ROS_TESTS
-
-
-def test_conftest_marks_vcan_from_the_vcan0_fixture(synthetic_suite: pytest.Pytester) -> None:
-    assert collected(synthetic_suite, "-m", "vcan") == {"test_fixtures.py::test_bus"}
+def test_conftest_marks_vcan_from_the_vcan0_fixture(marked: dict[str, set[str]]) -> None:
+    assert {test for test, names in marked.items() if "vcan" in names} == {"test_fixtures.py::test_bus"}
 
 
 def test_import_analysis_follows_project_modules() -> None:

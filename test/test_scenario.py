@@ -127,12 +127,15 @@ def test_sim_cli_usage_error_exits_2(tmp_path):
     assert "invalid choice" in proc.stderr
 
 
-@pytest.mark.parametrize("module, extra", [("mavts_plant.study.sim_cli", ["--controller", "baseline"]),
-                                           ("mavts_plant.study.compare", [])])
-def test_out_that_is_a_file_exits_2_and_keeps_it(tmp_path, module, extra):
+def test_sim_cli_out_that_is_a_file_exits_2_and_keeps_it(tmp_path):
     out = tmp_path / "not_a_dir"
     out.write_text("keep")
-    proc = run_module(module, "--scenario", "short", "--out", str(out), *extra)
+    proc = run_module("mavts_plant.study.sim_cli", "--scenario", "short", "--controller", "baseline", "--out", str(out))
     assert proc.returncode == 2, proc.stderr
     assert f"--out {out} exists and is not a directory" in proc.stderr
     assert out.read_text() == "keep"
+
+
+@pytest.mark.parametrize("extra, message", UNKNOWN_NAMES)
+def test_compare_bad_input_exits_2_and_writes_nothing(tmp_path, extra, message):
+    assert_refused_before_writing("mavts_plant.study.compare", *extra, out=tmp_path / "out", message=message)

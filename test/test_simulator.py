@@ -186,6 +186,7 @@ def test_bench_plant_only_writes_the_figures_json(tmp_path):
         assert f["value"] > 0.0 and isinstance(f["unit"], str) and f["target"]
 
 
+@pytest.mark.slow  # the paper's whole scenario on the full plant
 def test_tube_mpc_paper_scenario_at_the_paper_actuator_time_constant(paper_airframe):
     """The paper's 20 s scenario as printed (start tilt 0.8442), T_a = 0.041 s, seed 0.
 

@@ -15,6 +15,7 @@ import random
 from collections import Counter
 
 import can
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mavts_swarmlink.codec import default_codec
@@ -167,6 +168,7 @@ def fuzz_batch(seed: int, hostile: float, start_tick: int, extra: list[tuple[int
     TOTAL_FRAMES.append(frames)
 
 
+@pytest.mark.slow  # 100 000 frames through the Python receivers
 def test_fuzz_receivers_with_at_least_100000_frames() -> None:
     TOTAL_FRAMES.clear()
     OUTCOMES.clear()
