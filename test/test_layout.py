@@ -19,7 +19,7 @@ import textwrap
 from pathlib import Path
 
 import pytest
-from support.imports import ROS_ROOTS, import_graph, imported_names, is_ros_import, project_modules
+from support.imports import ROS_ROOTS, import_graph, imported_names, is_ros_import, parsed, project_modules
 from support.project import PYTHON_PACKAGES, REPO, ROS_SIDE_PACKAGES, source_pythonpath
 
 PROJECT_ROOTS = PYTHON_PACKAGES
@@ -82,8 +82,7 @@ def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 
 def defines_node(path: Path) -> bool:
-    tree = ast.parse(path.read_text(), filename=str(path))
-    for node in ast.walk(tree):
+    for node in ast.walk(parsed(path)):
         if isinstance(node, ast.ClassDef):
             for base in node.bases:
                 if (isinstance(base, ast.Name) and base.id == "Node") or \

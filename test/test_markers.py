@@ -1,13 +1,16 @@
 """The ``ros`` and ``vcan`` markers are set by conftest from fixtures and imports, so no test can forget them.
 
-A throw-away suite is collected with this directory's own conftest: each of its tests is a way a test can need
-ROS (or not), and exactly the ones that do must carry the ``ros`` marker that ``-m "not ros"`` deselects.
+A throw-away suite is collected with this directory's own conftest in a child pytest: each of its tests is a
+way a test can need ROS (or not), and exactly the ones that do must carry the ``ros`` marker that
+``-m "not ros"`` deselects.
 """
 from __future__ import annotations
 
+import os
+
 import pytest
 from support.imports import imports_ros
-from support.project import TEST_DIR
+from support.project import PYTHON_PACKAGES, REPO, TEST_DIR
 
 SYNTHETIC_SUITE = {
     "test_core": """
@@ -63,22 +66,27 @@ ALL_TESTS = ROS_TESTS | {"test_core.py::test_pure", "test_core.py::test_paper_fi
                          "test_fixtures.py::test_bus", "test_fixtures.py::test_neither"}
 
 
-@pytest.fixture
-def marked(pytester: pytest.Pytester) -> dict[str, set[str]]:
-    """Collect the synthetic suite with this directory's conftest: test id -> names of its markers."""
+MARKER_REPORT = """
+    def pytest_collection_finish(session):
+        for item in session.items:
+            print("MARKS", item.nodeid, *sorted({mark.name for mark in item.iter_markers()}))
+    """
+
+
+def test_conftest_sets_ros_from_fixtures_and_imports_and_vcan_from_its_fixture(pytester: pytest.Pytester,
+                                                                              monkeypatch: pytest.MonkeyPatch) -> None:
     pytester.makeconftest((TEST_DIR / "conftest.py").read_text())
-    pytester.makepyfile(**SYNTHETIC_SUITE)
-    items, _ = pytester.inline_genitems("-p", "no:cacheprovider")
-    return {item.nodeid: {mark.name for mark in item.iter_markers()} for item in items}
-
-
-def test_conftest_marks_ros_from_fixtures_and_imports(marked: dict[str, set[str]]) -> None:
-    assert set(marked) == ALL_TESTS
-    assert {test for test, names in marked.items() if "ros" in names} == ROS_TESTS
-
-
-def test_conftest_marks_vcan_from_the_vcan0_fixture(marked: dict[str, set[str]]) -> None:
-    assert {test for test, names in marked.items() if "vcan" in names} == {"test_fixtures.py::test_bus"}
+    pytester.makepyfile(marker_report=MARKER_REPORT, **SYNTHETIC_SUITE)
+    importable = [str(pytester.path), str(TEST_DIR), *(str(REPO / package) for package in PYTHON_PACKAGES)]
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([*importable, os.environ.get("PYTHONPATH", "")]))
+    # A child pytest: the suite's imports (rclpy among them) stay out of this process.
+    result = pytester.runpytest_subprocess("--collect-only", "-q", "-p", "no:cacheprovider", "-p", "marker_report")
+    assert result.ret == pytest.ExitCode.OK, result.stdout.str()
+    marks = {fields[1]: set(fields[2:]) for fields in (line.split() for line in result.stdout.lines)
+             if fields[:1] == ["MARKS"]}
+    assert set(marks) == ALL_TESTS
+    assert {test for test, names in marks.items() if "ros" in names} == ROS_TESTS
+    assert {test for test, names in marks.items() if "vcan" in names} == {"test_fixtures.py::test_bus"}
 
 
 def test_import_analysis_follows_project_modules() -> None:

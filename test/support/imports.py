@@ -21,9 +21,15 @@ def is_ros_import(name: str) -> bool:
     return root in ROS_ROOTS or root.endswith("_msgs") or root.endswith("_srvs")
 
 
+@functools.lru_cache(maxsize=None)
+def parsed(path: Path) -> ast.Module:
+    """The syntax tree of ``path``, read once per test session (sources do not change during a run)."""
+    return ast.parse(path.read_text(), filename=str(path))
+
+
 def imported_names(path: Path, module: str) -> list[str]:
     """Every module name an import statement in ``path`` names (``from a import b`` gives ``a`` and ``a.b``)."""
-    tree = ast.parse(path.read_text(), filename=str(path))
+    tree = parsed(path)
     is_package = path.name == "__init__.py"
     names: list[str] = []
     for node in ast.walk(tree):
