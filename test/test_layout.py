@@ -15,45 +15,14 @@ from __future__ import annotations
 import ast
 import subprocess
 import sys
+import textwrap
 from pathlib import Path
 
 import pytest
-from support.project import PYTHON_PACKAGES, REPO, ROS_SIDE_PACKAGES, package_modules, source_pythonpath
+from support.imports import ROS_ROOTS, import_graph, imported_names, is_ros_import, parsed, project_modules
+from support.project import PYTHON_PACKAGES, REPO, ROS_SIDE_PACKAGES, source_pythonpath
 
-ROS_ROOTS = ("rclpy", "rcl_interfaces", "builtin_interfaces", "launch", "launch_ros")
 PROJECT_ROOTS = PYTHON_PACKAGES
-
-
-def is_ros_import(name: str) -> bool:
-    root = name.split(".")[0]
-    return root in ROS_ROOTS or root.endswith("_msgs") or root.endswith("_srvs")
-
-
-def imported_names(path: Path, module: str) -> list[str]:
-    """Every module name an import statement in ``path`` names (``from a import b`` gives ``a`` and ``a.b``)."""
-    tree = ast.parse(path.read_text(), filename=str(path))
-    is_package = path.name == "__init__.py"
-    names: list[str] = []
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            names += [alias.name for alias in node.names]
-        elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                anchor = module.split(".") if is_package else module.split(".")[:-1]
-                anchor = anchor[:len(anchor) - (node.level - 1)]
-                base = ".".join(anchor + ([node.module] if node.module else []))
-            else:
-                base = node.module or ""
-            names.append(base)
-            names += [f"{base}.{alias.name}" for alias in node.names]
-    return names
-
-
-def project_modules() -> dict[str, Path]:
-    modules: dict[str, Path] = {}
-    for package in PYTHON_PACKAGES:
-        modules.update(package_modules(package))
-    return modules
 
 
 def is_ros_side(module: str) -> bool:
@@ -72,20 +41,6 @@ def layering_violations(modules: dict[str, Path]) -> list[str]:
             elif name.split(".")[0] in PROJECT_ROOTS and is_ros_side(name):
                 found.append(f"{module} imports the ROS-side module {name}")
     return sorted(set(found))
-
-
-def import_graph(modules: dict[str, Path]) -> dict[str, set[str]]:
-    """Module -> project modules it imports (a name that is not a module resolves to its package)."""
-    graph: dict[str, set[str]] = {}
-    for module, path in modules.items():
-        targets = set()
-        for name in imported_names(path, module):
-            while name and name not in modules:
-                name = name.rpartition(".")[0]
-            if name and name != module:
-                targets.add(name)
-        graph[module] = targets
-    return graph
 
 
 def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
@@ -127,8 +82,7 @@ def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 
 def defines_node(path: Path) -> bool:
-    tree = ast.parse(path.read_text(), filename=str(path))
-    for node in ast.walk(tree):
+    for node in ast.walk(parsed(path)):
         if isinstance(node, ast.ClassDef):
             for base in node.bases:
                 if (isinstance(base, ast.Name) and base.id == "Node") or \
@@ -181,24 +135,42 @@ def test_no_node_module_imports_another() -> None:
 
 # ----------------------------------------------------------------------------- the checkers can fail
 
-def _write(root: Path, files: dict[str, str]) -> dict[str, Path]:
-    modules = {}
-    for name, text in files.items():
+MODULE_HEADER = "# module "
+
+
+def _write(root: Path, tree: str) -> dict[str, Path]:
+    """Write the modules of ``tree`` under ``root``: each starts with a line ``# module dotted.name``."""
+    modules: dict[str, list[str]] = {}
+    for line in textwrap.dedent(tree).strip().splitlines():
+        if line.startswith(MODULE_HEADER):
+            current = modules.setdefault(line[len(MODULE_HEADER):].strip(), [])
+        else:
+            current.append(line)
+    paths = {}
+    for name, lines in modules.items():
         path = root / (name.replace(".", "/") + ".py")
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(text)
-        modules[name] = path
-    return modules
+        path.write_text("\n".join(lines) + "\n")
+        paths[name] = path
+    return paths
 
 
 def test_the_layering_check_finds_ros_in_a_function_and_under_type_checking(tmp_path: Path) -> None:
-    modules = _write(tmp_path, {
-        "mavts_plant.core_a": "def f():\n    import rclpy\n",
-        "mavts_plant.core_b": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from mavts_msgs.msg import LoadState\n",
-        "mavts_plant.core_c": "from mavts_plant.nodes import plant_node\n",
-        "mavts_plant.nodes.plant_node": "import rclpy\n",
-        "mavts_plant.clean": "import numpy\n",
-    })
+    modules = _write(tmp_path, """
+        # module mavts_plant.core_a
+        def f():
+            import rclpy
+        # module mavts_plant.core_b
+        from typing import TYPE_CHECKING
+        if TYPE_CHECKING:
+            from mavts_msgs.msg import LoadState
+        # module mavts_plant.core_c
+        from mavts_plant.nodes import plant_node
+        # module mavts_plant.nodes.plant_node
+        import rclpy
+        # module mavts_plant.clean
+        import numpy
+        """)
     assert layering_violations(modules) == [
         "mavts_plant.core_a imports rclpy",
         "mavts_plant.core_b imports mavts_msgs.msg",
@@ -209,23 +181,37 @@ def test_the_layering_check_finds_ros_in_a_function_and_under_type_checking(tmp_
 
 
 def test_the_cycle_check_finds_a_cycle_through_a_function_level_import(tmp_path: Path) -> None:
-    modules = _write(tmp_path, {
-        "mavts_controller.a": "from mavts_controller.b import x\n",
-        "mavts_controller.b": "def x():\n    from mavts_controller import c\n",
-        "mavts_controller.c": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from mavts_controller.a import y\n",
-        "mavts_controller.d": "from mavts_controller.a import y\n",
-    })
+    modules = _write(tmp_path, """
+        # module mavts_controller.a
+        from mavts_controller.b import x
+        # module mavts_controller.b
+        def x():
+            from mavts_controller import c
+        # module mavts_controller.c
+        from typing import TYPE_CHECKING
+        if TYPE_CHECKING:
+            from mavts_controller.a import y
+        # module mavts_controller.d
+        from mavts_controller.a import y
+        """)
     assert cycles(import_graph(modules)) == [["mavts_controller.a", "mavts_controller.b", "mavts_controller.c"]]
 
 
 def test_the_node_check_finds_a_node_importing_a_node(tmp_path: Path) -> None:
-    modules = _write(tmp_path, {
-        "mavts_swarmlink.nodes.one": "from rclpy.node import Node\nclass One(Node):\n    pass\n",
-        "mavts_swarmlink.nodes.two": "import rclpy.node\nfrom mavts_swarmlink.nodes.one import One\n"
-                                     "class Two(rclpy.node.Node):\n    pass\n",
-        "mavts_swarmlink.nodes.both": "from mavts_swarmlink.nodes.one import One\n"
-                                      "from mavts_swarmlink.nodes.two import Two\n",
-    })
+    modules = _write(tmp_path, """
+        # module mavts_swarmlink.nodes.one
+        from rclpy.node import Node
+        class One(Node):
+            pass
+        # module mavts_swarmlink.nodes.two
+        import rclpy.node
+        from mavts_swarmlink.nodes.one import One
+        class Two(rclpy.node.Node):
+            pass
+        # module mavts_swarmlink.nodes.both
+        from mavts_swarmlink.nodes.one import One
+        from mavts_swarmlink.nodes.two import Two
+        """)
     assert node_to_node_imports(modules) == ["mavts_swarmlink.nodes.two imports mavts_swarmlink.nodes.one"]
 
 

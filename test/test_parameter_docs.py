@@ -1,20 +1,15 @@
 """The parameter tables of docs/nodes.md are what the nodes declare (generated, never edited by hand)."""
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
-import pytest
+from support.project import REPO, run_module
 
-pytestmark = pytest.mark.ros
-REPO = Path(__file__).resolve().parent.parent
 NODE_DOC = REPO / "docs" / "nodes.md"
 
 
 def test_node_doc_parameter_tables_are_current(ros_env: dict[str, str]) -> None:
-    result = subprocess.run([sys.executable, "-m", "mavts_controller.nodes.node_param_docs"], env=ros_env,
-                            capture_output=True, text=True, timeout=120)
+    result = run_module("mavts_controller.nodes.node_param_docs", env=ros_env)
     assert result.returncode == 0, result.stderr
     doc = NODE_DOC.read_text()
     assert result.stdout in doc, "regenerate: python -m mavts_controller.nodes.node_param_docs --write docs/nodes.md"
@@ -28,8 +23,8 @@ def test_node_doc_parameter_tables_are_current(ros_env: dict[str, str]) -> None:
 def test_check_mode_flags_a_stale_table(ros_env: dict[str, str], tmp_path: Path) -> None:
     stale = tmp_path / "nodes.md"
     stale.write_text(NODE_DOC.read_text().replace("`feedback_rate_hz` | `100.0`", "`feedback_rate_hz` | `99.0`"))
-    command = [sys.executable, "-m", "mavts_controller.nodes.node_param_docs", "--check", "--write"]
-    bad = subprocess.run([*command, str(stale)], env=ros_env, capture_output=True, text=True, timeout=120)
+    command = ["mavts_controller.nodes.node_param_docs", "--check", "--write"]
+    bad = run_module(*command, str(stale), env=ros_env)
     assert bad.returncode == 1 and "stale" in bad.stderr
-    good = subprocess.run([*command, str(NODE_DOC)], env=ros_env, capture_output=True, text=True, timeout=120)
+    good = run_module(*command, str(NODE_DOC), env=ros_env)
     assert good.returncode == 0, good.stderr

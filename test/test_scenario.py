@@ -2,18 +2,15 @@
 from __future__ import annotations
 
 import copy
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 from mavts_controller.so3 import exp_so3
 from mavts_plant.scenario import SCENARIO_NAMES, load_scenario, scenario_from_dict
-from support.project import source_env
+from support.paper import PAPER_GOAL_ROTATION
+from support.project import UNKNOWN_NAMES, assert_refused_before_writing, run_module
 
-REPO = Path(__file__).resolve().parents[1]
 PAPER_DICT = {
     "name": "t", "duration_s": 20.0,
     "initial": {"position_m": [2.0, 0.0, 10.0], "rotation_vector_rad": [0.4, 0.4, 0.0]},
@@ -39,8 +36,7 @@ def test_paper_scenario_matches_section_5_1_1():
     assert sc.duration_s == 20.0
     assert sc.constraints.load_tilt_cos == (0.8, 0.85)  # Sec. 5.1.1, not Fig. 7's 0.7
     assert sc.constraints.joint_cos_min == 0.7
-    np.testing.assert_allclose(exp_so3(sc.goal_rotation_vector_rad),
-                               exp_so3(-0.6 * np.array([1, 1, 0]) / np.sqrt(2)), atol=1e-4)
+    np.testing.assert_allclose(exp_so3(sc.goal_rotation_vector_rad), PAPER_GOAL_ROTATION, atol=1e-4)
     for seed in range(20):
         r = sc.realise(seed)
         off = r.initial_position_m - np.array([2.0, 0.0, 10.0])
@@ -106,15 +102,8 @@ def test_unknown_name_and_malformed_yaml(tmp_path):
         load_scenario(str(bad))
 
 
-def _run_cli(module: str, args: list[str]) -> subprocess.CompletedProcess:
-    env = source_env()
-    return subprocess.run([sys.executable, "-m", module, *args], capture_output=True, text=True, env=env,
-                          cwd=REPO, timeout=120)
-
-
 @pytest.mark.parametrize("extra, message", [
-    (["--config", "no_such_airframe"], "no_such_airframe"),
-    (["--scenario", "no_such_scenario"], "no_such_scenario"),
+    *UNKNOWN_NAMES,
     (["--scenario", "{bad}"], "malformed YAML"),
     (["--scenario", "{neg}"], "radius_m"),
     (["--scenario", "{inside}"], "inside obstacles"),
@@ -128,14 +117,25 @@ def test_sim_cli_bad_input_exits_2_and_writes_nothing(tmp_path, extra, message):
     inside = tmp_path / "inside.yaml"
     inside.write_text(yaml.safe_dump(_modified(("obstacles",), [{"center_m": [0, 0, 0], "radius_m": 0.5}])))
     extra = [e.format(bad=bad, neg=neg, inside=inside) for e in extra]
-    out = tmp_path / "out"
-    proc = _run_cli("mavts_plant.study.sim_cli", ["--controller", "baseline", "--out", str(out), *extra])
-    assert proc.returncode == 2, proc.stderr
-    assert message in proc.stderr
-    assert not out.exists()
+    assert_refused_before_writing("mavts_plant.study.sim_cli", "--controller", "baseline", *extra,
+                                  out=tmp_path / "out", message=message)
 
 
 def test_sim_cli_usage_error_exits_2(tmp_path):
-    proc = _run_cli("mavts_plant.study.sim_cli", ["--controller", "pid", "--out", str(tmp_path / "o")])
+    proc = run_module("mavts_plant.study.sim_cli", "--controller", "pid", "--out", str(tmp_path / "o"))
     assert proc.returncode == 2
     assert "invalid choice" in proc.stderr
+
+
+def test_sim_cli_out_that_is_a_file_exits_2_and_keeps_it(tmp_path):
+    out = tmp_path / "not_a_dir"
+    out.write_text("keep")
+    proc = run_module("mavts_plant.study.sim_cli", "--scenario", "short", "--controller", "baseline", "--out", str(out))
+    assert proc.returncode == 2, proc.stderr
+    assert f"--out {out} exists and is not a directory" in proc.stderr
+    assert out.read_text() == "keep"
+
+
+@pytest.mark.parametrize("extra, message", UNKNOWN_NAMES)
+def test_compare_bad_input_exits_2_and_writes_nothing(tmp_path, extra, message):
+    assert_refused_before_writing("mavts_plant.study.compare", *extra, out=tmp_path / "out", message=message)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections import Counter
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mavts_bringup.faults.can_fuzz import FRAMES_PER_BATCH, FUZZ_BATCHES, fuzz_batch
@@ -32,6 +33,7 @@ def check_batch(seed: int, hostile: float, start_tick: int, extra: list[tuple[in
     TOTAL_FRAMES.append(batch.frames)
 
 
+@pytest.mark.slow  # 100 000 frames through the Python receivers
 def test_fuzz_receivers_with_at_least_100000_frames() -> None:
     TOTAL_FRAMES.clear()
     OUTCOMES.clear()
