@@ -10,8 +10,7 @@ Importing this module skips the importing test module where rclpy is missing
 from __future__ import annotations
 
 import subprocess
-import time
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import NamedTuple
@@ -20,36 +19,11 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy", reason="rclpy comes with the ROS environment (scripts/mavts test)")
 
-from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
+# One client and one spin loop for the tests and the fault harness.
+from mavts_bringup.faults.hil_support import client_node, spin_until  # noqa: E402,F401
 from support.processes import installed_executable, log_tail, logged_process  # noqa: E402
-
-
-@contextmanager
-def client_node(name: str, domain_id: int) -> Iterator[tuple[Node, SingleThreadedExecutor]]:
-    """An rclpy node with its own context and executor on ``domain_id``, shut down on exit."""
-    context = Context()
-    rclpy.init(context=context, domain_id=domain_id)
-    node = rclpy.create_node(name, context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    try:
-        yield node, executor
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-
-
-def spin_until(executor: SingleThreadedExecutor, done: Callable[[], bool], timeout_s: float) -> bool:
-    """Spin until ``done()`` is true or ``timeout_s`` [s] has passed; the last ``done()``."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if done():
-            return True
-        executor.spin_once(timeout_sec=0.05)
-    return done()
 
 
 def ros_args(namespace: str | None = None, parameters: Mapping[str, str] | None = None) -> list[str]:

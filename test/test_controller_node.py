@@ -9,14 +9,8 @@ import pytest
 from ros_harness import node_under_test, spin_until  # first: skips this module where rclpy is missing
 from mavts_controller.nodes.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS
 
-from mavts_msgs.msg import (
-    ControllerStatus,
-    FlightMode,
-    LoadReference,
-    LoadState,
-    NominalTrajectory,
-    VehicleSetpointArray,
-)
+from mavts_msgs.msg import (ControllerStatus, FlightMode, LoadReference, LoadState, NominalTrajectory,
+                            VehicleSetpointArray)
 
 START_TIMEOUT_S = 300.0  # a first start compiles the NMPC (cached afterwards)
 TIMEOUT_S = 20.0

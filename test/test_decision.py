@@ -3,15 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from mavts_controller.decision import (
-    ALLOWED_REQUESTS,
-    DecisionLimits,
-    DecisionLogic,
-    FlightMode,
-    Obstacle,
-    goal_violation,
-    rotation_from_goal_quaternion,
-)
+from mavts_controller.decision import (ALLOWED_REQUESTS, DecisionLimits, DecisionLogic, FlightMode, Obstacle,
+                                       goal_violation, rotation_from_goal_quaternion)
 from mavts_controller.so3 import exp_so3, quaternion_from_rotation
 from mavts_controller.state import LOAD_REFERENCE_MODES, LoadState
 from mavts_swarmlink import protocol

@@ -153,14 +153,14 @@ def test_a_fault_outside_its_bounds_is_refused() -> None:
 
 
 @pytest.mark.ros
+@pytest.mark.slow  # swarmlink_hil through 1.5 s of bus faults and back
 def test_the_nodes_survive_send_errors_and_a_vanished_bus(ros_env: dict[str, str], tmp_path: Path) -> None:
     """swarmlink_hil on the injector's python-can interface: SIGUSR1 starts send errors, then a 1 s outage."""
-    pytest.importorskip("rclpy", reason="rclpy comes with the ROS environment (scripts/mavts test)")
     import os
     import signal
 
     from mavts_controller.nodes.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS
-    from ros_harness import client_node, installed_executable, node_process, spin_until
+    from ros_harness import client_node, installed_executable, logged_process, spin_until
 
     from mavts_msgs.msg import FlightMode, LinkHealthArray, LoadReference, VehicleSetpoint, VehicleSetpointArray
 
@@ -168,7 +168,7 @@ def test_the_nodes_survive_send_errors_and_a_vanished_bus(ros_env: dict[str, str
     command = [installed_executable(env, "mavts_swarmlink", "swarmlink_hil"), "--ros-args", "-r", "__ns:=/f",
                "-p", "can_interface:=mavts_faulty", "-p", "can_channel:=test_faults_can", "-p", "health_rate_hz:=20.0"]
     log = tmp_path / "swarmlink_hil.log"
-    with node_process(command, env, log) as process, \
+    with logged_process(command, env, log) as process, \
             client_node("faults_can_client", int(env["ROS_DOMAIN_ID"])) as (node, executor):
         commands: list[VehicleSetpointArray] = []
         health: list[LinkHealthArray] = []

@@ -22,18 +22,9 @@ from mavts_swarmlink.bus import BusConfig, open_bus
 from mavts_swarmlink.failsafe_descent import DescentConfig, DescentPhase, FailsafeDescent
 from mavts_swarmlink.frames import Setpoint
 from mavts_swarmlink.load_link import LinkConfig, LoadLink
-from mavts_swarmlink.protocol import (
-    FAILSAFE_ACCEL_LIMIT_M_S2,
-    FAILSAFE_DESCENT_RATE_M_S,
-    FAILSAFE_HOLD_S,
-    FAILSAFE_LANDED_S,
-    FAILSAFE_THRUST_FRACTION,
-    GRAVITY_M_S2,
-    RECOVERY_TICKS,
-    REENGAGE_RAMP_S,
-    SETPOINT_TIMEOUT_S,
-    NodeMode,
-)
+from mavts_swarmlink.protocol import (FAILSAFE_ACCEL_LIMIT_M_S2, FAILSAFE_DESCENT_RATE_M_S, FAILSAFE_HOLD_S,
+                                      FAILSAFE_LANDED_S, FAILSAFE_THRUST_FRACTION, GRAVITY_M_S2, RECOVERY_TICKS,
+                                      REENGAGE_RAMP_S, SETPOINT_TIMEOUT_S, NodeMode)
 from mavts_swarmlink.vehicle_endpoint import VehicleConfig, VehicleEndpoint, vertical_fraction
 
 DT = 0.01
@@ -164,8 +155,9 @@ def _installed(env: dict[str, str]) -> None:
             pytest.skip(f"{package}/{executable} is not installed (scripts/mavts setup)")
 
 
-def _run_row(module: str, ros_env: dict[str, str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> dict:
-    """Run the row of ``mavts_bringup.faults.<module>`` in the test's ROS domain; its observations, it held."""
+def _run_row(module: str, ros_env: dict[str, str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+             run: str = "run") -> dict:
+    """Run the row ``run`` of ``mavts_bringup.faults.<module>`` in the test's ROS domain; its observations, it held."""
     pytest.importorskip("rclpy", reason="the harness is a ROS client (scripts/mavts test)")
     import importlib
     _installed(ros_env)
@@ -173,7 +165,8 @@ def _run_row(module: str, ros_env: dict[str, str], tmp_path: Path, monkeypatch: 
                 "LD_LIBRARY_PATH"):
         if key in ros_env:
             monkeypatch.setenv(key, ros_env[key])
-    result = importlib.import_module(f"mavts_bringup.faults.{module}").run(FaultContext(out_dir=tmp_path, seed=1))
+    result = getattr(importlib.import_module(f"mavts_bringup.faults.{module}"), run)(FaultContext(out_dir=tmp_path,
+                                                                                                 seed=1))
     seen = json.loads((tmp_path / "observations.json").read_text())
     assert result.passed, (result.detail, json.dumps(seen, indent=1)[:4000])
     assert seen["failures"] == []
@@ -214,6 +207,18 @@ def test_a_silent_vehicle_is_marked_offline_and_the_load_lands(ros_env: dict[str
     assert seen["online_again_after_s"] <= hil_link.BACK_ONLINE_BOUND_S
 
 
+def _height_kept_while_the_failsafe_holds(seen: dict) -> None:
+    """The load keeps its hover height while the vehicles' failsafe is in its hold phase; an outage longer
+    than ``FAILSAFE_HOLD_S`` lets it descend at the failsafe's rate (to the ground, at most), never fall."""
+    from mavts_bringup.faults.hil_flight import GOAL_M
+    from mavts_bringup.faults.hil_node import RATE_BAND_M_S
+    hover_m = -GOAL_M[2]
+    descended_m = max(0.0, seen["setpoints_again_after_s"] - FAILSAFE_HOLD_S) * (FAILSAFE_DESCENT_RATE_M_S
+                                                                                + RATE_BAND_M_S)
+    assert seen["min_height_m"] >= min(hover_m - 0.2, hover_m - descended_m - 0.2), seen
+    assert seen["min_height_m"] > -0.01, "below the ground"
+
+
 @pytest.mark.slow
 @pytest.mark.ros
 def test_a_restarted_controller_starts_from_the_measured_state(ros_env: dict[str, str], tmp_path: Path,
@@ -226,8 +231,30 @@ def test_a_restarted_controller_starts_from_the_measured_state(ros_env: dict[str
     assert seen["motors_off_setpoints_after_restart"] < RECOVERY_TICKS
     assert seen["says_nominal_from_measured_state"]
     assert seen["nominal_start_offset_m"] <= hil_restart.NOMINAL_START_BOUND_M
-    assert seen["min_height_m"] > 0.2 and seen["final_goal_error_m"] <= 0.15
+    _height_kept_while_the_failsafe_holds(seen)
+    assert seen["final_goal_error_m"] <= 0.15
     assert seen["tilt_cos_min"] >= hil_restart.TILT_COS_MIN
+
+
+@pytest.mark.slow
+def test_a_restarted_swarmlink_node_is_bridged_by_the_failsafe(vcan0: str, ros_env: dict[str, str], tmp_path: Path,
+                                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    from mavts_bringup.faults import hil_restart
+    seen = _run_row("hil_restart", ros_env, tmp_path, monkeypatch, run="run_swarmlink")
+    assert seen["failsafe_after_s"] <= hil_restart.DETECTION_BOUND_S
+    assert seen["max_thrust_step_n"] <= hil_restart.THRUST_JUMP_BOUND_N
+    assert seen["motors_off_tracked_airborne"] == 0, "motors off with the load airborne"
+    _height_kept_while_the_failsafe_holds(seen)
+    assert seen["final_goal_error_m"] <= 0.15
+    assert seen["tilt_cos_min"] >= hil_restart.TILT_COS_MIN
+
+
+def test_without_vcan0_the_swarmlink_restart_row_fails_saying_why(tmp_path: Path) -> None:
+    from mavts_bringup.faults import hil_restart
+    if hil_restart.VCAN_DEVICE.exists():
+        pytest.skip("vcan0 exists here: the row runs for real (test_a_restarted_swarmlink_node_...)")
+    result = hil_restart.run_swarmlink(FaultContext(out_dir=tmp_path, seed=0))
+    assert not result.injected and not result.passed and "needs vcan0" in result.detail
 
 
 def test_the_vertical_velocity_of_a_joint_includes_the_load_rotation() -> None:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.slow]  # a decision node run of ~15 s
 
 pytest.importorskip("rclpy", reason="rclpy comes with the ROS environment (scripts/mavts test)")
 

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.slow]  # each row is a controller node run of ~10 s
 pytest.importorskip("rclpy", reason="rclpy comes with the ROS environment (scripts/mavts test)")
 
 from mavts_bringup.faults import sim_sensor  # noqa: E402

@@ -66,6 +66,7 @@ def test_worker_restarts_are_bounded() -> None:
 
 
 @pytest.mark.ros
+@pytest.mark.slow  # a controller node run that rebuilds its NMPC worker
 def test_the_node_restarts_a_killed_worker(ros_env: dict[str, str], tmp_path: Path,
                                            monkeypatch: pytest.MonkeyPatch) -> None:
     pytest.importorskip("rclpy", reason="rclpy comes with the ROS environment (scripts/mavts test)")

@@ -24,6 +24,7 @@ def rows(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict]:
             for case in select(["vehicle_rotors_lost", "vehicle_half_thrust"])} | {"_out": {"dir": str(out)}}
 
 
+@pytest.mark.slow  # two 25 s flights of paper_6quad
 @pytest.mark.parametrize(("name", "fraction", "expected_after_s"),
                          [("vehicle_rotors_lost", 0.0, 0.03), ("vehicle_half_thrust", 0.5, 0.05)])
 def test_vehicle_rows_hold(rows: dict[str, dict], name: str, fraction: float, expected_after_s: float) -> None:
@@ -70,6 +71,7 @@ def test_the_docs_guarantee_table_is_the_model_reports() -> None:
     assert f"τ_m {by['vehicle 1 at 0.5 T_m']['tau_m_Nm']:.2f} N m at a corner" in doc
 
 
+@pytest.mark.slow
 def test_the_docs_seed_0_results_are_the_rows(rows: dict[str, dict]) -> None:
     doc = " ".join(DOC.read_text().split())
     lost, half = (json.loads((Path(rows["_out"]["dir"]) / name / "run.json").read_text())

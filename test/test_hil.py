@@ -22,15 +22,8 @@ import types
 from pathlib import Path
 
 import pytest
-from mavts_bringup.hil_graph import (
-    VIRTUAL,
-    VIRTUAL_CHANNEL,
-    CanChoice,
-    GraphSettings,
-    executables,
-    graph_nodes,
-    parse_can,
-)
+from mavts_bringup.hil_graph import (VIRTUAL, VIRTUAL_CHANNEL, CanChoice, GraphSettings, executables, graph_nodes,
+                                     parse_can)
 from mavts_bringup.realtime import CONTROL_PATH_EXECUTABLES, choose_scheduling
 from support.imports import imported_names, is_ros_import
 from support.processes import find_installed, group_alive

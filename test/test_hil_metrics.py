@@ -6,17 +6,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from mavts_bringup.hil_metrics import (
-    HilSeries,
-    HilTargets,
-    compute_hil_metrics,
-    latency_samples_ms,
-    phases,
-    read_can_log,
-    rotations_from_quaternions,
-    setpoint_timing,
-    tick_times,
-)
+from mavts_bringup.hil_metrics import (HilSeries, HilTargets, compute_hil_metrics, latency_samples_ms, phases,
+                                       read_can_log, rotations_from_quaternions, setpoint_timing, tick_times)
 from mavts_controller.so3 import exp_so3, rotation_from_quaternion
 from mavts_plant.monitors import ConstraintLimits
 

@@ -8,19 +8,10 @@ from mavts_controller.state import VehicleCommand
 from mavts_plant.actuator import ActuatorParams, FirstOrderDelayActuator, discretise
 from mavts_plant.disturbance import DisturbanceBounds, DisturbanceGenerator
 from mavts_plant.flight_controller import FlightControllerParams, mix_to_rotor_speed
-from mavts_plant.plant import (
-    Plant,
-    PlantConfig,
-    commands_to_vector,
-    plant_model_from_airframe,
-    rotor_params_from_airframe,
-)
-from mavts_plant.rigid_body import (
-    RigidBodyParams,
-    build_free_rigid_body_step,
-    pack_rigid_body_numeric,
-    rigid_body_state_size,
-)
+from mavts_plant.plant import (Plant, PlantConfig, commands_to_vector, plant_model_from_airframe,
+                               rotor_params_from_airframe)
+from mavts_plant.rigid_body import (RigidBodyParams, build_free_rigid_body_step, pack_rigid_body_numeric,
+                                    rigid_body_state_size)
 from mavts_plant.rotor import RotorParams, flapped_thrust_direction
 
 SEED = 20261213

@@ -8,13 +8,8 @@ import sys
 
 import pytest
 from mavts_bringup.hil_cli import child_setup
-from mavts_bringup.realtime import (
-    CONTROL_PATH_EXECUTABLES,
-    DEFAULT_PRIORITY,
-    Scheduling,
-    choose_scheduling,
-    parse_priority,
-)
+from mavts_bringup.realtime import (CONTROL_PATH_EXECUTABLES, DEFAULT_PRIORITY, Scheduling, choose_scheduling,
+                                    parse_priority)
 
 PRINT_POLICY = "import os; print(os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)"
 

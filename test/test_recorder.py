@@ -8,12 +8,8 @@ from pathlib import Path
 
 import pytest
 from ros_harness import client_node, ros_args, spin_until  # first: skips this module where rclpy is missing
-from mavts_bringup.nodes.recorder_node import (
-    DEFINITION_SEPARATOR,
-    header_stamp_ns,
-    message_definition,
-    starts_with_header,
-)
+from mavts_bringup.nodes.recorder_node import (DEFINITION_SEPARATOR, header_stamp_ns, message_definition,
+                                               starts_with_header)
 from mavts_controller.nodes.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS
 from rclpy.serialization import serialize_message
 from std_msgs.msg import String

@@ -10,35 +10,11 @@ import pytest
 from mavts_swarmlink.codec import FrameCodec, default_codec, load_database
 from mavts_swarmlink.crc import crc8, frame_crc
 from mavts_swarmlink.dbcgen import dbc_path, generate_dbc, message_name
-from mavts_swarmlink.frames import (
-    Command,
-    EStop,
-    Heartbeat,
-    Setpoint,
-    Telemetry,
-    encode_command,
-    encode_estop,
-    encode_heartbeat,
-    encode_setpoint,
-    encode_telemetry,
-    encode_tick,
-)
-from mavts_swarmlink.protocol import (
-    ATTITUDE_QUANTISATION_BOUND_RAD,
-    BROADCAST_NODE_ID,
-    DEFAULT_MAX_THRUST_N,
-    FRAME_SPECS,
-    LOAD_NODE_ID,
-    PAPER_ATTITUDE_TUBE,
-    VALID_NODES,
-    FlightMode,
-    Health,
-    Kind,
-    NodeMode,
-    StatusFlag,
-    can_id,
-    parse_can_id,
-)
+from mavts_swarmlink.frames import (Command, EStop, Heartbeat, Setpoint, Telemetry, encode_command, encode_estop,
+                                    encode_heartbeat, encode_setpoint, encode_telemetry, encode_tick)
+from mavts_swarmlink.protocol import (ATTITUDE_QUANTISATION_BOUND_RAD, BROADCAST_NODE_ID, DEFAULT_MAX_THRUST_N,
+                                      FRAME_SPECS, LOAD_NODE_ID, PAPER_ATTITUDE_TUBE, VALID_NODES, FlightMode, Health,
+                                      Kind, NodeMode, StatusFlag, can_id, parse_can_id)
 from mavts_swarmlink.reasons import Reason, RejectedFrame
 
 SEED = 5

@@ -11,16 +11,8 @@ from mavts_swarmlink.bus import BusConfig, ReopeningBus, open_bus, open_reopenin
 from mavts_swarmlink.endpoint_base import receive_time_s
 from mavts_swarmlink.frames import Setpoint
 from mavts_swarmlink.load_link import LinkConfig, LoadLink
-from mavts_swarmlink.protocol import (
-    DEFAULT_MAX_THRUST_N,
-    OFFLINE_TIMEOUT_S,
-    RECOVERY_TICKS,
-    SETPOINT_TIMEOUT_S,
-    FlightMode,
-    Health,
-    NodeMode,
-    StatusFlag,
-)
+from mavts_swarmlink.protocol import (DEFAULT_MAX_THRUST_N, OFFLINE_TIMEOUT_S, RECOVERY_TICKS, SETPOINT_TIMEOUT_S,
+                                      FlightMode, Health, NodeMode, StatusFlag)
 from mavts_swarmlink.reasons import Reason
 from mavts_swarmlink.vehicle_endpoint import VehicleConfig, VehicleEndpoint, VehicleReport, level_quaternion
 

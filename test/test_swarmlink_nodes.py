@@ -9,15 +9,8 @@ from ros_harness import node_under_test, spin_until  # first: skips this module 
 from mavts_controller.nodes.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS
 from mavts_swarmlink.tools.decode_cli import decode
 
-from mavts_msgs.msg import (
-    FlightMode,
-    LinkHealthArray,
-    LoadReference,
-    VehicleSetpoint,
-    VehicleSetpointArray,
-    VehicleTelemetry,
-    VehicleTelemetryArray,
-)
+from mavts_msgs.msg import (FlightMode, LinkHealthArray, LoadReference, VehicleSetpoint, VehicleSetpointArray,
+                            VehicleTelemetry, VehicleTelemetryArray)
 
 TIMEOUT_S = 20.0
 VEHICLES = (1, 2, 3)

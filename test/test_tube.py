@@ -8,13 +8,7 @@ import pytest
 from mavts_controller.feedback import NominalPoint, ancillary_wrench_arrays
 from mavts_controller.lipschitz import eta1, eta2, lipschitz_L1, lipschitz_L3
 from mavts_controller.so3 import attitude_error, exp_so3
-from mavts_controller.tube import (
-    compute_tube,
-    disturbance_budget,
-    second_order_l1_norms,
-    tightened_sets,
-    tube_analysis,
-)
+from mavts_controller.tube import compute_tube, disturbance_budget, second_order_l1_norms, tightened_sets, tube_analysis
 from mavts_controller.wrench_set import admissible_wrench_set
 
 SEED = 23

@@ -7,14 +7,8 @@ from mavts_controller.airframe import AIRFRAME_NAMES, build_system_model, load_a
 from mavts_controller.allocation import Allocator, thrust_set_violation
 from mavts_controller.so3 import exp_so3
 from mavts_controller.tube import hover_force_N
-from mavts_controller.wrench_set import (
-    TAU_SAFETY,
-    WrenchSet,
-    admissible_wrench_set,
-    max_torque_radius,
-    paper_wrench_set,
-    reachable_support,
-)
+from mavts_controller.wrench_set import (TAU_SAFETY, WrenchSet, admissible_wrench_set, max_torque_radius,
+                                         paper_wrench_set, reachable_support)
 from scipy.optimize import minimize
 
 SEED = 17

@@ -21,15 +21,8 @@ from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction, Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
-from mavts_bringup.hil_graph import (
-    DEFAULT_CONFIG,
-    DEFAULT_NAMESPACE,
-    DEFAULT_SCENARIO,
-    DEFAULT_TAKEOFF_HEIGHT_M,
-    build_settings,
-    check_namespace,
-    graph_nodes,
-)
+from mavts_bringup.hil_graph import (DEFAULT_CONFIG, DEFAULT_NAMESPACE, DEFAULT_SCENARIO, DEFAULT_TAKEOFF_HEIGHT_M,
+                                     build_settings, check_namespace, graph_nodes)
 from mavts_bringup.realtime import Scheduling, choose_scheduling, parse_priority
 
 ARGUMENTS = (

@@ -28,19 +28,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mavts_bringup.hil_graph import (
-    CAN_LOG_FILE,
-    DEFAULT_CONFIG,
-    DEFAULT_NAMESPACE,
-    DEFAULT_SCENARIO,
-    DEFAULT_TAKEOFF_HEIGHT_M,
-    RECORDING_FILE,
-    GraphSettings,
-    NodeSpec,
-    build_settings,
-    check_namespace,
-    graph_nodes,
-)
+from mavts_bringup.hil_graph import (CAN_LOG_FILE, DEFAULT_CONFIG, DEFAULT_NAMESPACE, DEFAULT_SCENARIO,
+                                     DEFAULT_TAKEOFF_HEIGHT_M, RECORDING_FILE, GraphSettings, NodeSpec, build_settings,
+                                     check_namespace, graph_nodes)
 from mavts_bringup.realtime import DEFAULT_PRIORITY, Scheduling, choose_scheduling, enter_realtime, parse_priority
 from mavts_plant.study.atomic_files import write_json_atomic
 

@@ -22,22 +22,10 @@ from mavts_controller.solver_cache import BufferedCall
 
 from mavts_plant.actuator import ActuatorParams, discretise
 from mavts_plant.disturbance import DisturbanceBounds, DisturbanceSample, disturbance_vector_size
-from mavts_plant.flight_controller import (
-    FlightControllerParams,
-    attitude_torque_sx,
-    mix_to_rotor_speed,
-    mix_to_rotor_speed_sx,
-)
-from mavts_plant.rigid_body import (
-    RigidBodyParams,
-    RigidBodySX,
-    mat_from_row_major,
-    pack_rigid_body,
-    pack_rigid_body_numeric,
-    rigid_body_state_size,
-    rkmk4_step,
-    unpack_rigid_body,
-)
+from mavts_plant.flight_controller import (FlightControllerParams, attitude_torque_sx, mix_to_rotor_speed,
+                                           mix_to_rotor_speed_sx)
+from mavts_plant.rigid_body import (RigidBodyParams, RigidBodySX, mat_from_row_major, pack_rigid_body,
+                                    pack_rigid_body_numeric, rigid_body_state_size, rkmk4_step, unpack_rigid_body)
 from mavts_plant.rotor import ROTORS_PER_VEHICLE, RotorParams, flapped_thrust_direction_sx, rotor_wrench_sx
 
 DEFAULT_STEP_S = 0.001
@@ -248,14 +236,17 @@ class Plant:
         return ca.Function("mavts_plant_period", [x, cmd, dist, act, motor], [x_next],
                            ["x", "cmd", "dist", "act", "motor"], ["x_next"])
 
+    def _period_symbols(self, input_name: str, input_size: int) -> tuple[ca.SX, ...]:
+        """Inputs of an FC-period Function: state, the command input, the disturbance vector, the actuator
+        coefficients (a, b_late, b_early) and the per-rotor speed scales (4n, 1 = healthy)."""
+        return (ca.SX.sym("x", self.layout.size), ca.SX.sym(input_name, input_size),
+                ca.SX.sym("dist", disturbance_vector_size(self.n)), ca.SX.sym("act", 3),
+                ca.SX.sym("motor", ROTORS_PER_VEHICLE * self.n))
+
     def _build_fc_tick_function(self) -> ca.Function:
         """``(x, cmd (16n), dist, act, motor (4n)) -> x_next`` over one FC period: FC law, mixer, plant steps."""
         n, cfg = self.n, self.config
-        x = ca.SX.sym("x", self.layout.size)
-        cmd = ca.SX.sym("cmd", COMMAND_SIZE * n)
-        dist = ca.SX.sym("dist", disturbance_vector_size(n))
-        act = ca.SX.sym("act", 3)
-        motor = ca.SX.sym("motor", ROTORS_PER_VEHICLE * n)
+        x, cmd, dist, act, motor = self._period_symbols("cmd", COMMAND_SIZE * n)
         st, omega_r, hist, b_hat = self._unpack(x)
         dt_fc = cfg.fc_steps * self.h_s
         inertia = self.model.rigid_body.vehicle_inertia_kg_m2
@@ -280,12 +271,7 @@ class Plant:
 
     def _build_fc_period_function(self) -> ca.Function:
         """``(x, rotor_speed_cmd (4n), dist, act, motor (4n)) -> x_next`` over one FC period (``"core"`` FC law)."""
-        n = self.n
-        x = ca.SX.sym("x", self.layout.size)
-        u = ca.SX.sym("u", ROTORS_PER_VEHICLE * n)
-        dist = ca.SX.sym("dist", disturbance_vector_size(n))
-        act = ca.SX.sym("act", 3)
-        motor = ca.SX.sym("motor", ROTORS_PER_VEHICLE * n)
+        x, u, dist, act, motor = self._period_symbols("u", ROTORS_PER_VEHICLE * self.n)
         st, omega_r, hist, b_hat = self._unpack(x)
         for _sub in range(self.config.fc_steps):
             st, omega_r, hist = self._plant_substep(st, omega_r, hist, u, dist, act, motor)

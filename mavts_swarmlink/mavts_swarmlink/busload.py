@@ -13,15 +13,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from mavts_swarmlink.protocol import (
-    BITRATE_BIT_S,
-    FRAME_SPECS,
-    HEARTBEAT_PERIOD_S,
-    TELEMETRY_PARTS,
-    TELEMETRY_RATE_HZ,
-    TICK_RATE_HZ,
-    Kind,
-)
+from mavts_swarmlink.protocol import (BITRATE_BIT_S, FRAME_SPECS, HEARTBEAT_PERIOD_S, TELEMETRY_PARTS,
+                                      TELEMETRY_RATE_HZ, TICK_RATE_HZ, Kind)
 
 STUFFED_OVERHEAD_BITS = 34
 """SOF 1 + id 11 + RTR 1 + IDE 1 + r0 1 + DLC 4 + CRC 15 (base format)."""

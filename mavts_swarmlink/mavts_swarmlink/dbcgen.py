@@ -11,19 +11,8 @@ import argparse
 from importlib import resources
 from pathlib import Path
 
-from mavts_swarmlink.protocol import (
-    BROADCAST_NODE_ID,
-    FRAME_SPECS,
-    LOAD_NODE_ID,
-    VALID_NODES,
-    VEHICLE_IDS,
-    FlightMode,
-    Health,
-    Kind,
-    NodeMode,
-    SignalSpec,
-    can_id,
-)
+from mavts_swarmlink.protocol import (BROADCAST_NODE_ID, FRAME_SPECS, LOAD_NODE_ID, VALID_NODES, VEHICLE_IDS,
+                                      FlightMode, Health, Kind, NodeMode, SignalSpec, can_id)
 
 DBC_RESOURCE = "dbc/swarmlink.dbc"
 LOAD_ECU = "LOAD"

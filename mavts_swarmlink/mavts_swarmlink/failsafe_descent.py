@@ -26,17 +26,9 @@ import enum
 import math
 from dataclasses import dataclass
 
-from mavts_swarmlink.protocol import (
-    FAILSAFE_ACCEL_LIMIT_M_S2,
-    FAILSAFE_DESCENT_RATE_M_S,
-    FAILSAFE_HEIGHT_GAIN_1_S,
-    FAILSAFE_HOLD_S,
-    FAILSAFE_LANDED_S,
-    FAILSAFE_LANDED_SPEED_M_S,
-    FAILSAFE_VELOCITY_GAIN_1_S,
-    GRAVITY_M_S2,
-    HOVER_SHARE_TIME_CONSTANT_S,
-)
+from mavts_swarmlink.protocol import (FAILSAFE_ACCEL_LIMIT_M_S2, FAILSAFE_DESCENT_RATE_M_S, FAILSAFE_HEIGHT_GAIN_1_S,
+                                      FAILSAFE_HOLD_S, FAILSAFE_LANDED_S, FAILSAFE_LANDED_SPEED_M_S,
+                                      FAILSAFE_VELOCITY_GAIN_1_S, GRAVITY_M_S2, HOVER_SHARE_TIME_CONSTANT_S)
 
 
 class DescentPhase(enum.Enum):

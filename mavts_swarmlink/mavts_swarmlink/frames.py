@@ -14,23 +14,10 @@ from dataclasses import dataclass
 from typing import Sequence
 
 from mavts_swarmlink.codec import FrameCodec
-from mavts_swarmlink.protocol import (
-    BROADCAST_NODE_ID,
-    COUNTER_MODULO,
-    DEFAULT_MAX_THRUST_N,
-    MAX_VEHICLE_ID,
-    MIN_VEHICLE_ID,
-    QUATERNION_DECODE_TOLERANCE,
-    QUATERNION_NORM_TOLERANCE,
-    STATUS_FLAG_SIGNALS,
-    THRUST_FULL_SCALE_N,
-    THRUST_SCALE_N,
-    FlightMode,
-    Health,
-    Kind,
-    NodeMode,
-    StatusFlag,
-)
+from mavts_swarmlink.protocol import (BROADCAST_NODE_ID, COUNTER_MODULO, DEFAULT_MAX_THRUST_N, MAX_VEHICLE_ID,
+                                      MIN_VEHICLE_ID, QUATERNION_DECODE_TOLERANCE, QUATERNION_NORM_TOLERANCE,
+                                      STATUS_FLAG_SIGNALS, THRUST_FULL_SCALE_N, THRUST_SCALE_N, FlightMode, Health,
+                                      Kind, NodeMode, StatusFlag)
 from mavts_swarmlink.reasons import Reason, RejectedFrame
 
 Quaternion = tuple[float, float, float, float]

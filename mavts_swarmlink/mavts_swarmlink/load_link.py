@@ -17,41 +17,13 @@ import can
 
 from mavts_swarmlink.codec import FrameCodec, default_codec
 from mavts_swarmlink.endpoint_base import EndpointBase, TxFrames
-from mavts_swarmlink.frames import (
-    Command,
-    EStop,
-    Heartbeat,
-    Setpoint,
-    Telemetry,
-    check_max_thrust,
-    check_vehicle_id,
-    encode_command,
-    encode_estop,
-    encode_heartbeat,
-    encode_setpoint,
-    encode_tick,
-    received_quaternion,
-    received_thrust,
-    status_from_values,
-)
+from mavts_swarmlink.frames import (Command, EStop, Heartbeat, Setpoint, Telemetry, check_max_thrust, check_vehicle_id,
+                                    encode_command, encode_estop, encode_heartbeat, encode_setpoint, encode_tick,
+                                    received_quaternion, received_thrust, status_from_values)
 from mavts_swarmlink.integrity import GroupAssembler, StreamSequence
-from mavts_swarmlink.protocol import (
-    BROADCAST_NODE_ID,
-    DEFAULT_MAX_THRUST_N,
-    HEARTBEAT_PERIOD_S,
-    LOAD_NODE_ID,
-    MAX_TELEMETRY_SPAN_S,
-    OFFLINE_TIMEOUT_S,
-    RESYNC_TIMEOUT_S,
-    TELEMETRY_PARTS,
-    TICK_MODULO,
-    UPLINK_KINDS,
-    FlightMode,
-    Health,
-    Kind,
-    NodeMode,
-    parse_can_id,
-)
+from mavts_swarmlink.protocol import (BROADCAST_NODE_ID, DEFAULT_MAX_THRUST_N, HEARTBEAT_PERIOD_S, LOAD_NODE_ID,
+                                      MAX_TELEMETRY_SPAN_S, OFFLINE_TIMEOUT_S, RESYNC_TIMEOUT_S, TELEMETRY_PARTS,
+                                      TICK_MODULO, UPLINK_KINDS, FlightMode, Health, Kind, NodeMode, parse_can_id)
 from mavts_swarmlink.reasons import Reason, RejectedFrame, new_counters
 
 DEFAULT_VEHICLE_IDS = (1, 2, 3, 4, 5, 6)

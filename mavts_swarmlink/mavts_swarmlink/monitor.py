@@ -15,15 +15,8 @@ import can
 
 from mavts_swarmlink.codec import FrameCodec, default_codec
 from mavts_swarmlink.load_link import LinkConfig, LoadLink
-from mavts_swarmlink.protocol import (
-    BROADCAST_NODE_ID,
-    DOWNLINK_KINDS,
-    LOAD_NODE_ID,
-    THRUST_FULL_SCALE_N,
-    VEHICLE_IDS,
-    Kind,
-    parse_can_id,
-)
+from mavts_swarmlink.protocol import (BROADCAST_NODE_ID, DOWNLINK_KINDS, LOAD_NODE_ID, THRUST_FULL_SCALE_N, VEHICLE_IDS,
+                                      Kind, parse_can_id)
 from mavts_swarmlink.reasons import Reason, RejectedFrame, new_counters
 from mavts_swarmlink.vehicle_endpoint import VehicleConfig, VehicleEndpoint
 

@@ -32,42 +32,14 @@ import can
 from mavts_swarmlink.codec import FrameCodec, default_codec
 from mavts_swarmlink.endpoint_base import EndpointBase, TxFrames, next_due_s
 from mavts_swarmlink.failsafe_descent import DescentConfig, DescentPhase, FailsafeDescent, HoverShare
-from mavts_swarmlink.frames import (
-    Heartbeat,
-    Setpoint,
-    Telemetry,
-    check_max_thrust,
-    check_vehicle_id,
-    encode_heartbeat,
-    encode_telemetry,
-    received_quaternion,
-    received_thrust,
-)
+from mavts_swarmlink.frames import (Heartbeat, Setpoint, Telemetry, check_max_thrust, check_vehicle_id,
+                                    encode_heartbeat, encode_telemetry, received_quaternion, received_thrust)
 from mavts_swarmlink.integrity import StreamSequence
-from mavts_swarmlink.protocol import (
-    BROADCAST_NODE_ID,
-    COUNTER_MODULO,
-    DEFAULT_MAX_THRUST_N,
-    FAILSAFE_THRUST_FRACTION,
-    HEARTBEAT_PERIOD_S,
-    LOAD_NODE_ID,
-    MAX_SETPOINT_AGE_S,
-    OFFLINE_TIMEOUT_S,
-    RECOVERY_TICKS,
-    REENGAGE_RAMP_S,
-    RESYNC_TIMEOUT_S,
-    SETPOINT_TIMEOUT_S,
-    TELEMETRY_PARTS,
-    TELEMETRY_RATE_HZ,
-    TICK_MODULO,
-    VERTICAL_VELOCITY_MAX_AGE_S,
-    FlightMode,
-    Health,
-    Kind,
-    NodeMode,
-    StatusFlag,
-    serial_delta,
-)
+from mavts_swarmlink.protocol import (BROADCAST_NODE_ID, COUNTER_MODULO, DEFAULT_MAX_THRUST_N, FAILSAFE_THRUST_FRACTION,
+                                      HEARTBEAT_PERIOD_S, LOAD_NODE_ID, MAX_SETPOINT_AGE_S, OFFLINE_TIMEOUT_S,
+                                      RECOVERY_TICKS, REENGAGE_RAMP_S, RESYNC_TIMEOUT_S, SETPOINT_TIMEOUT_S,
+                                      TELEMETRY_PARTS, TELEMETRY_RATE_HZ, TICK_MODULO, VERTICAL_VELOCITY_MAX_AGE_S,
+                                      FlightMode, Health, Kind, NodeMode, StatusFlag, serial_delta)
 from mavts_swarmlink.reasons import Reason, RejectedFrame
 
 

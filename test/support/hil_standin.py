@@ -27,18 +27,8 @@ from mavts_controller.so3 import exp_so3, log_so3, quaternion_from_rotation
 from mavts_plant.scenario import load_scenario
 from rclpy.node import Node
 
-from mavts_msgs.msg import (
-    ControllerStatus,
-    LinkHealth,
-    LinkHealthArray,
-    LoadReference,
-    LoadState,
-    NominalTrajectory,
-    VehicleSetpoint,
-    VehicleSetpointArray,
-    VehicleTelemetry,
-    VehicleTelemetryArray,
-)
+from mavts_msgs.msg import (ControllerStatus, LinkHealth, LinkHealthArray, LoadReference, LoadState, NominalTrajectory,
+                            VehicleSetpoint, VehicleSetpointArray, VehicleTelemetry, VehicleTelemetryArray)
 
 VEHICLES = 3
 PERIOD_S = 0.01

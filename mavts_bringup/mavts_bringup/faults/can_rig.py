@@ -21,20 +21,9 @@ from dataclasses import dataclass
 from mavts_swarmlink.bus import ReopeningBus
 from mavts_swarmlink.frames import Setpoint
 from mavts_swarmlink.load_link import LinkConfig, LoadLink
-from mavts_swarmlink.protocol import (
-    BODY_RATE_SCALE_RAD_S,
-    BROADCAST_NODE_ID,
-    LOAD_NODE_ID,
-    QUATERNION_SCALE,
-    SETPOINT_TIMEOUT_S,
-    THRUST_SCALE_N,
-    TICK_RATE_HZ,
-    UPLINK_KINDS,
-    FlightMode,
-    Kind,
-    NodeMode,
-    parse_can_id,
-)
+from mavts_swarmlink.protocol import (BODY_RATE_SCALE_RAD_S, BROADCAST_NODE_ID, LOAD_NODE_ID, QUATERNION_SCALE,
+                                      SETPOINT_TIMEOUT_S, THRUST_SCALE_N, TICK_RATE_HZ, UPLINK_KINDS, FlightMode, Kind,
+                                      NodeMode, parse_can_id)
 from mavts_swarmlink.reasons import REJECTIONS, Reason
 from mavts_swarmlink.vehicle_endpoint import VehicleConfig, VehicleEndpoint, VehicleReport
 
@@ -114,6 +103,9 @@ class CanRig:
         self.timeline: list[Snapshot] = []
         self.violations: list[str] = []
         self.applied = 0
+        # Per vehicle: (time it left FAILSAFE [s], the failsafe thrust it left with [N]), for its re-engage ramp.
+        self._reengaged: dict[int, tuple[float, float]] = {}
+        self._failsafe_thrust_n: dict[int, float] = {}
         self._arm = False
         self._next_command_s = 0.0
 
@@ -167,10 +159,14 @@ class CanRig:
             self.step()
 
     def check_applied(self, vehicle_id: int, mode: NodeMode, setpoint: Setpoint | None, tick: int | None) -> None:
-        """An applied setpoint is the one the load sent for its tick, sent at most the setpoint timeout ago;
-        a failsafe one is level, rate-free and within T_m; no other mode applies any."""
+        """An applied setpoint is the one the load sent for its tick, sent at most the setpoint timeout ago
+        (within ``reengage_ramp_s`` of leaving FAILSAFE its thrust may lie between the failsafe's and the sent
+        one: the vehicle's stated re-engage ramp); a failsafe one is level, rate-free and within T_m; no other
+        mode applies any."""
         now = self.now
         if mode == NodeMode.ARMED:
+            if vehicle_id in self._failsafe_thrust_n:
+                self._reengaged[vehicle_id] = (now, self._failsafe_thrust_n.pop(vehicle_id))
             self.applied += 1
             sent = self.sent.get(tick) if tick is not None else None
             if sent is None:
@@ -183,9 +179,11 @@ class CanRig:
             if (max(abs(a - b) for a, b in zip(setpoint.quaternion_wxyz, expected.quaternion_wxyz))
                     > QUATERNION_SCALE or max(abs(a - b) for a, b in zip(setpoint.body_rate_rad_s,
                                                                           expected.body_rate_rad_s))
-                    > BODY_RATE_SCALE_RAD_S or abs(setpoint.thrust_n - expected.thrust_n) > THRUST_SCALE_N):
+                    > BODY_RATE_SCALE_RAD_S or not self._thrust_as_sent(vehicle_id, setpoint.thrust_n,
+                                                                         expected.thrust_n)):
                 self._violate(f"{now:.2f} s vehicle {vehicle_id}: applies {setpoint}, tick {tick} sent {expected}")
         elif mode == NodeMode.FAILSAFE:
+            self._failsafe_thrust_n[vehicle_id] = setpoint.thrust_n
             q = setpoint.quaternion_wxyz
             limit = self.vehicles[vehicle_id].config.max_thrust_n
             if (abs(math.sqrt(sum(c * c for c in q)) - 1.0) > 1e-9 or q[1] != 0.0 or q[2] != 0.0
@@ -193,6 +191,15 @@ class CanRig:
                 self._violate(f"{now:.2f} s vehicle {vehicle_id}: failsafe setpoint {setpoint} is not level/bounded")
         elif setpoint is not None:
             self._violate(f"{now:.2f} s vehicle {vehicle_id}: {mode.name} applies {setpoint}")
+
+    def _thrust_as_sent(self, vehicle_id: int, applied_n: float, sent_n: float) -> bool:
+        if abs(applied_n - sent_n) <= THRUST_SCALE_N:
+            return True
+        ramp = self._reengaged.get(vehicle_id)
+        if ramp is None or self.now - ramp[0] > self.vehicles[vehicle_id].config.reengage_ramp_s + DT_S:
+            return False
+        low, high = sorted((ramp[1], sent_n))
+        return low - THRUST_SCALE_N <= applied_n <= high + THRUST_SCALE_N
 
     def _violate(self, text: str) -> None:
         if len(self.violations) < 20:

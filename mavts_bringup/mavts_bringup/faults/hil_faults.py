@@ -37,6 +37,19 @@ CASES: tuple[FaultCase, ...] = (
         test="test/test_faults_hil.py::test_a_restarted_controller_starts_from_the_measured_state",
         run=hil_restart.run, where="hil"),
     FaultCase(
+        name=hil_restart.SWARMLINK_NAME, category="node",
+        fault="the Swarmlink node is killed (SIGKILL) in a hover and respawned at once (over vcan0: swarmlink "
+              "and vehicle_bridge in two processes)",
+        detection=f"every vehicle FAILSAFE on the bus within {hil_node.DETECTION_BOUND_S:.2f} s (no setpoint "
+                  "frames)",
+        reaction="the vehicles' failsafe bridges the restart; no vehicle's commanded thrust changes by more "
+                 f"than {hil_restart.THRUST_JUMP_BOUND_N:.2f} N (T_m / 4) from one command to the next",
+        recovery="the restarted node re-arms the vehicles from the reference; they re-engage after the "
+                 "recovery ticks; the load is back at the goal. Where vcan0 is missing the row is not injected "
+                 "and fails, saying so",
+        test="test/test_faults_hil.py::test_a_restarted_swarmlink_node_is_bridged_by_the_failsafe",
+        run=hil_restart.run_swarmlink, where="hil"),
+    FaultCase(
         name=hil_link.NAME, category="link",
         fault=f"vehicle {hil_link.SILENT_VEHICLE}'s telemetry and heartbeats stop (the simulated vehicle's CAN "
               "transmitter silenced through the vehicle bridge's silent_vehicle_ids) in a hover",

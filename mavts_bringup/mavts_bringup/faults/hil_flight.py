@@ -118,10 +118,12 @@ def respawning_prefix(out: Path, env: dict[str, str], package: str, name: str) -
 
 
 @contextmanager
-def hil_flight(out: Path, seed: int, respawn: tuple[str, str] | None = None) -> Iterator[Flight]:
+def hil_flight(out: Path, seed: int, respawn: tuple[str, str] | None = None, can: str = "virtual") -> Iterator[Flight]:
     """Start the flight, yield once the load hovers at the goal; always stop the graph and close the recording.
 
     ``respawn`` = (package, executable): that node runs under :mod:`hil_respawn` (restarted when killed).
+    ``can``: the ``--can`` of ``scripts/mavts hil`` (``socketcan:vcan0`` runs swarmlink and vehicle_bridge
+    as two processes).
     """
     out.mkdir(parents=True, exist_ok=True)
     scenario = out / "hover.yaml"
@@ -134,7 +136,7 @@ def hil_flight(out: Path, seed: int, respawn: tuple[str, str] | None = None) -> 
                                                    env.get("AMENT_PREFIX_PATH", "")])
     run_dir = out / "run"
     command = [sys.executable, "-m", "mavts_bringup.hil_cli", "--scenario", str(scenario), "--takeoff-height", "1.0",
-               "--step-timeout", "60", "--seed", str(seed), "--out", str(run_dir), "--no-plots", "--quiet"]
+               "--step-timeout", "60", "--seed", str(seed), "--can", can, "--out", str(run_dir), "--no-plots", "--quiet"]
     with open(out / "hil.log", "w", encoding="utf-8") as log:
         process = subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
     try:

@@ -13,14 +13,8 @@ import math
 import signal
 import time
 
-from mavts_swarmlink.protocol import (
-    FAILSAFE_DESCENT_RATE_M_S,
-    FAILSAFE_HOLD_S,
-    FAILSAFE_LANDED_S,
-    RECOVERY_TICKS,
-    SETPOINT_TIMEOUT_S,
-    TELEMETRY_RATE_HZ,
-)
+from mavts_swarmlink.protocol import (FAILSAFE_DESCENT_RATE_M_S, FAILSAFE_HOLD_S, FAILSAFE_LANDED_S, RECOVERY_TICKS,
+                                      SETPOINT_TIMEOUT_S, TELEMETRY_RATE_HZ)
 
 from mavts_bringup.faults.hil_flight import GROUND_Z_M, first_after, hil_flight, read_topics
 from mavts_bringup.faults.hil_support import conclude

@@ -19,17 +19,8 @@ from mavts_controller.nodes.node_params import COMMAND_QOS, CONTROL_QOS, OPERATO
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
-from mavts_bringup.faults.hil_support import (
-    child_env,
-    client_node,
-    conclude,
-    domain_id,
-    executable,
-    node_process,
-    rss_kib,
-    spin_for,
-    spin_until,
-)
+from mavts_bringup.faults.hil_support import (child_env, client_node, conclude, domain_id, executable, node_process,
+                                              rss_kib, spin_for, spin_until)
 from mavts_bringup.faults.model import FaultContext, FaultResult
 from mavts_msgs.msg import FlightMode, LoadReference, LoadState
 from mavts_msgs.srv import SetMode

@@ -1,4 +1,4 @@
-"""The controller is killed in a hover and restarted (respawned) at once.
+"""The controller, or the Swarmlink node, is killed in a hover and restarted (respawned) at once.
 
 The controller runs under :mod:`mavts_bringup.faults.hil_respawn` (as a node with ``respawn=True``); the
 harness SIGKILLs the running instance. Judged from the recording: the vehicles' failsafe bridges the gap
@@ -6,7 +6,9 @@ harness SIGKILLs the running instance. Judged from the recording: the vehicles' 
 (``controller/status.nominal_initialised``, and the first ``controller/nominal`` begins at the measured
 ``load/state``); the commanded thrust of every vehicle (``plant/vehicle_commands``, what the flight
 controllers track) changes by no more than a stated bound from one tick to the next, the hand-back included;
-the load is back at the goal afterwards.
+the load is back at the goal afterwards. The Swarmlink row needs SocketCAN (``vcan0``): on the virtual bus the
+Swarmlink node shares its process with the simulated vehicles, so killing it would kill the vehicles too; where
+``vcan0`` is missing the row is not injected and says why (a failing row, never a dropped one).
 """
 from __future__ import annotations
 
@@ -25,6 +27,9 @@ from mavts_bringup.faults.hil_support import conclude, fmt
 from mavts_bringup.faults.model import FaultContext, FaultResult
 
 NAME = "node_controller_restarted"
+SWARMLINK_NAME = "node_swarmlink_restarted"
+SWARMLINK_CAN = "socketcan:vcan0"
+VCAN_DEVICE = Path("/sys/class/net/vcan0")
 THRUST_JUMP_BOUND_N = 0.25 * DEFAULT_MAX_THRUST_N
 """Largest change of one vehicle's commanded thrust between consecutive commands [N] (a quarter of T_m)."""
 NOMINAL_START_BOUND_M = 0.05
@@ -96,10 +101,11 @@ def _judge(d: dict) -> list[str]:
         failures.append(f"vehicles FAILSAFE after {d['failsafe_after_s']} s")
     if d["max_thrust_step_n"] is None or d["max_thrust_step_n"] > THRUST_JUMP_BOUND_N:
         failures.append(f"commanded thrust jumped {d['max_thrust_step_n']} N (bound {THRUST_JUMP_BOUND_N:.2f} N)")
-    if not d.get("says_nominal_from_measured_state"):
-        failures.append("the restarted controller did not say it started from the measured state")
-    if d.get("nominal_start_offset_m") is None or d["nominal_start_offset_m"] > NOMINAL_START_BOUND_M:
-        failures.append(f"first nominal {d.get('nominal_start_offset_m')} m from the measured state")
+    if d["restarted"] == "controller":
+        if not d.get("says_nominal_from_measured_state"):
+            failures.append("the restarted controller did not say it started from the measured state")
+        if d.get("nominal_start_offset_m") is None or d["nominal_start_offset_m"] > NOMINAL_START_BOUND_M:
+            failures.append(f"first nominal {d.get('nominal_start_offset_m')} m from the measured state")
     if d["tilt_cos_min"] is None or d["tilt_cos_min"] < TILT_COS_MIN:
         failures.append(f"tilt e3'R0e3 down to {d['tilt_cos_min']} (band from {TILT_COS_MIN})")
     if d["motors_off_tracked_airborne"]:
@@ -111,34 +117,50 @@ def _judge(d: dict) -> list[str]:
 
 
 def run(ctx: FaultContext) -> FaultResult:
-    starts_file = ctx.out_dir / "controller_starts.jsonl"
-    with hil_flight(ctx.out_dir, ctx.seed, respawn=("mavts_controller", "controller")) as flight:
+    return _run_restart(ctx, NAME, ("mavts_controller", "controller"), "virtual")
+
+
+def run_swarmlink(ctx: FaultContext) -> FaultResult:
+    if not VCAN_DEVICE.exists():
+        return FaultResult(name=SWARMLINK_NAME, category="node", injected=False, detected=False,
+                           detection_time_s=None, behaviour_held=False, recovered=False, seed=ctx.seed,
+                           detail="not injected: needs vcan0 (swarmlink and vehicle_bridge in two processes); "
+                                  "this machine has none (scripts/vcan_up.sh)")
+    return _run_restart(ctx, SWARMLINK_NAME, ("mavts_swarmlink", "swarmlink"), SWARMLINK_CAN)
+
+
+def _run_restart(ctx: FaultContext, name: str, node: tuple[str, str], can: str) -> FaultResult:
+    starts_file = ctx.out_dir / f"{node[1]}_starts.jsonl"
+    with hil_flight(ctx.out_dir, ctx.seed, respawn=node, can=can) as flight:
         first = _starts(starts_file)[-1]
         kill_s = time.time()
         os.kill(first["pid"], signal.SIGKILL)
-        flight.wait(lambda: len(_starts(starts_file)) >= 2, RESTART_TIMEOUT_S, "the controller to be restarted")
+        flight.wait(lambda: len(_starts(starts_file)) >= 2, RESTART_TIMEOUT_S, f"the {node[1]} node to be restarted")
         restart_s = _starts(starts_file)[-1]["started_s"]
-        log = flight.out / "logs" / "controller.log"
-        flight.wait(lambda: log.read_text(errors="replace").count(NOMINAL_LOG_LINE) >= 2, RESTART_TIMEOUT_S,
-                    "the restarted controller's first nominal")
+        if node[1] == "controller":
+            log = flight.out / "logs" / "controller.log"
+            flight.wait(lambda: log.read_text(errors="replace").count(NOMINAL_LOG_LINE) >= 2, RESTART_TIMEOUT_S,
+                        "the restarted controller's first nominal")
         try:
             flight.wait(flight.at_goal, BACK_AT_GOAL_TIMEOUT_S, "the load back at the goal")
         except RuntimeError:
             pass  # judged from the recording
         flight.spin(2.0)
     d = _analyse(read_topics(flight.out / "recording.mcap", TOPICS), kill_s, restart_s)
+    d["restarted"] = node[1]
     failures = _judge(d)
     back = d["final_goal_error_m"] is not None and d["final_goal_error_m"] <= 0.15
     if not back:
         failures.append(f"not back at the goal ({d['final_goal_error_m']} m)")
     d["bounds"] = {"thrust_step_n": THRUST_JUMP_BOUND_N, "nominal_start_m": NOMINAL_START_BOUND_M,
                    "detection_s": DETECTION_BOUND_S}
+    said = (f"nominal from the measured state ({fmt(d.get('nominal_start_offset_m'))} m), said so: "
+            f"{d.get('says_nominal_from_measured_state')}; " if node[1] == "controller" else "")
     detail = conclude(ctx.out_dir, d, failures, f"failsafe {fmt(d['failsafe_after_s'])} s after the kill; restarted after "
               f"{fmt(None if d['restart_s'] is None else d['restart_s'] - kill_s)} s, setpoints again after "
               f"{fmt(d['setpoints_again_after_s'])} s, re-engaged after {fmt(d['reengaged_after_s'])} s; largest "
-              f"thrust step {fmt(d['max_thrust_step_n'])} N; nominal from the measured state "
-              f"({fmt(d.get('nominal_start_offset_m'))} m), said so: {d.get('says_nominal_from_measured_state')}; "
+              f"thrust step {fmt(d['max_thrust_step_n'])} N; {said}"
               f"lowest {fmt(d['min_height_m'])} m above ground, tilt e3'R0e3 >= {fmt(d['tilt_cos_min'])}; back at the goal ({fmt(d['final_goal_error_m'])} m)")
-    return FaultResult(name=NAME, category="node", injected=True, detected=d["failsafe_after_s"] is not None,
+    return FaultResult(name=name, category="node", injected=True, detected=d["failsafe_after_s"] is not None,
                        detection_time_s=d["failsafe_after_s"], behaviour_held=not failures,
                        recovered=back and d["reengaged_after_s"] is not None, seed=ctx.seed, detail=detail)

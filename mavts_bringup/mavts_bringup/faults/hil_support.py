@@ -78,7 +78,7 @@ def node_process(command: list[str], env: dict[str, str], log_path: Path) -> Ite
 
 @contextmanager
 def client_node(name: str, domain: int) -> Iterator[tuple[Node, SingleThreadedExecutor]]:
-    """A node of the harness on its own Context in ``domain``."""
+    """An rclpy node with its own Context and executor on ``domain`` (a test's or the harness's), shut down on exit."""
     context = Context()
     rclpy.init(context=context, domain_id=domain)
     node = rclpy.create_node(name, context=context)
@@ -93,6 +93,7 @@ def client_node(name: str, domain: int) -> Iterator[tuple[Node, SingleThreadedEx
 
 
 def spin_until(executor: SingleThreadedExecutor, done: Callable[[], bool], timeout_s: float) -> bool:
+    """Spin until ``done()`` is true or ``timeout_s`` [s] has passed; the last ``done()``."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if done():

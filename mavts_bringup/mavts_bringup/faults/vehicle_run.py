@@ -27,13 +27,8 @@ from mavts_controller.decision import Obstacle as GoalObstacle
 from mavts_plant.plant import commands_to_vector
 from mavts_plant.scenario import load_scenario
 from mavts_plant.study.controllers import build_controller
-from mavts_plant.study.simulator import (
-    SimulationSettings,
-    build_plant,
-    reset_at_start,
-    start_at_first_command,
-    start_disturbances,
-)
+from mavts_plant.study.simulator import (SimulationSettings, build_plant, reset_at_start, start_at_first_command,
+                                         start_disturbances)
 
 AIRFRAME = "paper_6quad"
 SCENARIO = "paper"

@@ -27,17 +27,9 @@ import time
 import numpy as np
 import rclpy
 from geometry_msgs.msg import PoseStamped
-from mavts_controller.nodes.node_params import (
-    COMMAND_QOS,
-    CONTROL_QOS,
-    DIAGNOSTIC_QOS,
-    OPERATOR_QOS,
-    ParameterError,
-    ParamSpec,
-    declare_parameters,
-    let_callbacks_finish_on_ctrl_c,
-    spin_until_stopped,
-)
+from mavts_controller.nodes.node_params import (COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS, OPERATOR_QOS, ParameterError,
+                                                ParamSpec, declare_parameters, let_callbacks_finish_on_ctrl_c,
+                                                spin_until_stopped)
 from mavts_controller.so3 import exp_so3, log_so3, quaternion_from_rotation, rotation_from_quaternion
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message

@@ -41,26 +41,12 @@ from rclpy.node import Node
 from mavts_controller.controller_setup import ControllerSpec, build_tube_mpc
 from mavts_controller.decision import FlightMode
 from mavts_controller.mpc.worker import MpcRequest, MpcWorker
-from mavts_controller.nodes.conversions import (
-    load_sample_from_msg,
-    load_state_from_msg,
-    nominal_to_msg,
-    reference_from_msg,
-    seconds_to_time,
-    setpoints_to_msg,
-    status_to_msg,
-    telemetry_from_msg,
-)
+from mavts_controller.nodes.conversions import (load_sample_from_msg, load_state_from_msg, nominal_to_msg,
+                                                reference_from_msg, seconds_to_time, setpoints_to_msg, status_to_msg,
+                                                telemetry_from_msg)
 from mavts_controller.nodes.mission_params import MISSION_PARAMETERS
-from mavts_controller.nodes.node_params import (
-    COMMAND_QOS,
-    CONTROL_QOS,
-    DIAGNOSTIC_QOS,
-    ParameterError,
-    ParamSpec,
-    declare_parameters,
-    run_nodes,
-)
+from mavts_controller.nodes.node_params import (COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS, ParameterError, ParamSpec,
+                                                declare_parameters, run_nodes)
 from mavts_controller.so3 import exp_so3
 from mavts_controller.state import LoadReference, LoadState, VehicleCommand
 from mavts_controller.state_check import LoadStateCheck

@@ -22,16 +22,8 @@ from mavts_controller.so3 import project_to_so3, quaternion_from_rotation, rotat
 from mavts_controller.state import LoadReference, LoadState, VehicleCommand, VehicleState
 from mavts_controller.state_check import LoadStateCheck
 from mavts_controller.tube import TubeRadii
-from mavts_msgs.msg import (
-    ConstraintMargin,
-    ControllerStatus,
-    FlightMode,
-    NominalTrajectory,
-    VehicleSetpoint,
-    VehicleSetpointArray,
-    VehicleTelemetry,
-    VehicleTelemetryArray,
-)
+from mavts_msgs.msg import (ConstraintMargin, ControllerStatus, FlightMode, NominalTrajectory, VehicleSetpoint,
+                            VehicleSetpointArray, VehicleTelemetry, VehicleTelemetryArray)
 from mavts_msgs.msg import LoadReference as LoadReferenceMsg
 from mavts_msgs.msg import LoadState as LoadStateMsg
 from mavts_msgs.msg import TubeRadii as TubeRadiiMsg

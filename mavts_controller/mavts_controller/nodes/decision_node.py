@@ -26,16 +26,8 @@ from std_msgs.msg import String
 from mavts_controller.decision import DecisionLimits, DecisionLogic, Obstacle, Outcome
 from mavts_controller.nodes.conversions import WORLD_FRAME_ID, array3, load_state_from_msg, reference_to_msg, rotation
 from mavts_controller.nodes.mission_params import MISSION_PARAMETERS
-from mavts_controller.nodes.node_params import (
-    COMMAND_QOS,
-    CONTROL_QOS,
-    DIAGNOSTIC_QOS,
-    OPERATOR_QOS,
-    ParameterError,
-    ParamSpec,
-    declare_parameters,
-    run_nodes,
-)
+from mavts_controller.nodes.node_params import (COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS, OPERATOR_QOS, ParameterError,
+                                                ParamSpec, declare_parameters, run_nodes)
 from mavts_msgs.msg import FlightMode as FlightModeMsg
 from mavts_msgs.msg import LinkHealthArray
 from mavts_msgs.msg import LoadReference as LoadReferenceMsg

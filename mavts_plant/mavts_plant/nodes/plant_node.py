@@ -16,21 +16,10 @@ import time
 
 import numpy as np
 from mavts_controller.airframe import build_system_model, load_airframe
-from mavts_controller.nodes.conversions import (
-    WORLD_FRAME_ID,
-    load_state_to_msg,
-    point,
-    setpoints_from_msg,
-    telemetry_to_msg,
-)
-from mavts_controller.nodes.node_params import (
-    COMMAND_QOS,
-    CONTROL_QOS,
-    ParameterError,
-    ParamSpec,
-    declare_parameters,
-    run_nodes,
-)
+from mavts_controller.nodes.conversions import (WORLD_FRAME_ID, load_state_to_msg, point, setpoints_from_msg,
+                                                telemetry_to_msg)
+from mavts_controller.nodes.node_params import (COMMAND_QOS, CONTROL_QOS, ParameterError, ParamSpec, declare_parameters,
+                                                run_nodes)
 from rclpy.node import Node
 from visualization_msgs.msg import Marker, MarkerArray
 

@@ -37,13 +37,8 @@ def bench_plant(config: str, compile_plant: bool) -> tuple[float, float]:
     from mavts_controller.state import VehicleCommand
 
     from mavts_plant.disturbance import DisturbanceBounds, DisturbanceGenerator
-    from mavts_plant.plant import (
-        Plant,
-        PlantConfig,
-        commands_to_vector,
-        plant_model_from_airframe,
-        rotor_params_from_airframe,
-    )
+    from mavts_plant.plant import (Plant, PlantConfig, commands_to_vector, plant_model_from_airframe,
+                                   rotor_params_from_airframe)
 
     airframe = load_airframe(config)
     model = plant_model_from_airframe(airframe)

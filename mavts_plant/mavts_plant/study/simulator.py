@@ -19,13 +19,8 @@ import numpy as np
 from mavts_plant.actuator import ActuatorParams
 from mavts_plant.disturbance import DisturbanceGenerator
 from mavts_plant.flight_controller import DEFAULT_B_HAT_MAX_RAD_S2, FlightControllerParams
-from mavts_plant.plant import (
-    Plant,
-    PlantConfig,
-    commands_to_vector,
-    plant_model_from_airframe,
-    rotor_params_from_airframe,
-)
+from mavts_plant.plant import (Plant, PlantConfig, commands_to_vector, plant_model_from_airframe,
+                               rotor_params_from_airframe)
 from mavts_plant.rotor import DEFAULT_FLAPPING_RAD_PER_M_S
 from mavts_plant.scenario import RealisedScenario, Scenario
 

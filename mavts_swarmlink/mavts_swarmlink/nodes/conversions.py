@@ -11,15 +11,8 @@ import can
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Quaternion, Vector3
 
-from mavts_msgs.msg import (
-    CanFrame,
-    LinkHealth,
-    LinkHealthArray,
-    VehicleSetpoint,
-    VehicleSetpointArray,
-    VehicleTelemetry,
-    VehicleTelemetryArray,
-)
+from mavts_msgs.msg import (CanFrame, LinkHealth, LinkHealthArray, VehicleSetpoint, VehicleSetpointArray,
+                            VehicleTelemetry, VehicleTelemetryArray)
 from mavts_swarmlink.frames import Setpoint, Telemetry
 from mavts_swarmlink.load_link import VehicleLinkHealth
 from mavts_swarmlink.reasons import Reason

@@ -26,15 +26,8 @@ import sys
 import time
 
 from builtin_interfaces.msg import Time
-from mavts_controller.nodes.node_params import (
-    COMMAND_QOS,
-    CONTROL_QOS,
-    DIAGNOSTIC_QOS,
-    ParameterError,
-    ParamSpec,
-    declare_parameters,
-    run_nodes,
-)
+from mavts_controller.nodes.node_params import (COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS, ParameterError, ParamSpec,
+                                                declare_parameters, run_nodes)
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
