@@ -1,6 +1,6 @@
 """``scripts/mavts faults``: run the fault table and print, per row, what was injected, detected and held.
 
-``--json FILE`` writes ``{"faults": [...], "seed": ..., "commit": ...}`` (rows as :meth:`FaultResult.to_json`);
+``--json FILE`` writes ``{"faults": [...], "seed": ..., "commit": ..., "date": ...}`` (rows as :meth:`FaultResult.to_json`);
 ``--doc FILE`` rewrites the generated table of the fault doc from the registry (the promises) and, with
 ``--results FILE``, from a run's JSON. A row that does not hold is shown as failing, and the exit code is 1.
 """
@@ -88,7 +88,10 @@ def _replace_between(text: str, begin: str, end: str, body: str) -> str:
 def render_doc(text: str, results: dict | None) -> str:
     text = _replace_between(text, PROMISES_BEGIN, PROMISES_END, promises_table(all_cases()))
     if results is not None:
-        stamp = f"Run with seed {results['seed']} at commit `{results.get('commit') or 'unknown'}`:\n\n"
+        held = sum(1 for row in results["faults"] if row["passed"])
+        stamp = (f"`scripts/mavts faults --json FILE` with seed {results['seed']} at commit "
+                 f"`{results.get('commit') or 'unknown'}` on {results.get('date') or 'an unrecorded date'}: "
+                 f"{held} of {len(results['faults'])} rows hold.\n\n")
         text = _replace_between(text, RESULTS_BEGIN, RESULTS_END, stamp + results_table(results["faults"]))
     return text
 
@@ -124,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(result.to_json())
         print(f"[faults] {case.name}: {'pass' if result.passed else 'FAIL'} in {time.monotonic() - started:.1f} s"
               f" - {result.detail}", file=sys.stderr, flush=True)
-    report = {"faults": rows, "seed": args.seed, "commit": _commit()}
+    report = {"faults": rows, "seed": args.seed, "commit": _commit(), "date": time.strftime("%Y-%m-%d", time.gmtime())}
     print(results_table(rows), end="")
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
