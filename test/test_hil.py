@@ -226,6 +226,18 @@ def test_every_parameter_the_graph_passes_is_declared_by_its_node(rclpy: types.M
             declared[name].check(value)  # in range, as the node will check it
 
 
+@pytest.mark.parametrize("config", ["prototype_3quad", "paper_6quad"])
+def test_the_vehicle_side_gets_the_airframes_joints(tmp_path: Path, config: str) -> None:
+    """The simulated vehicles' failsafe descent uses each joint's place on the load: the airframe's, not a default."""
+    from mavts_bringup.hil_graph import build_settings
+    from mavts_controller.airframe import load_airframe
+    joints = [float(v) for v in load_airframe(config).vehicle_positions_m.ravel().tolist()]
+    for can in ("virtual", "socketcan:vcan0"):
+        settings, _, _ = build_settings(config, str(hop_scenario(tmp_path)), can, 0, tmp_path)
+        vehicle_side = [n for n in graph_nodes(settings) if n.executable in ("swarmlink_hil", "vehicle_bridge")]
+        assert len(vehicle_side) == 1 and vehicle_side[0].parameters["vehicle_positions_m"] == joints
+
+
 # ----------------------------------------------------------------------------- stand-in graph
 @pytest.mark.slow
 def test_standin_flight_writes_every_result(ros_env: dict[str, str], tmp_path: Path) -> None:

@@ -110,6 +110,7 @@ class GraphSettings:
     goal_rotation_vector_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
     vehicle_count: int = 3          # build_settings takes it and T_m from the airframe
     max_thrust_N: float = 32.99     # T_m = 3 m_i g of the paper's vehicle (Table 2)
+    vehicle_positions_m: tuple[float, ...] = ()  # joints w_i [m; {F_l}], x y z per vehicle; () = bridge default
     tilt_cos_band: tuple[float, float] = (0.8, 0.85)
     joint_cos_min: float = 0.7
     angular_rate_max_rad_s: float = 1.0
@@ -130,11 +131,15 @@ def graph_nodes(settings: GraphSettings) -> tuple[NodeSpec, ...]:
     bus_params = {"can_interface": s.can.interface, "can_channel": s.can.channel, "can_log_path": s.can_log_path,
                   "vehicle_ids": list(range(1, s.vehicle_count + 1)), "max_thrust_n": float(s.max_thrust_N)}
     load_side = {**bus_params, "publish_raw_frames": s.raw_frames}  # raw frames: the swarmlink node only
+    # The simulated flight controllers fly their failsafe descent on the vertical velocity at their own joint.
+    vehicle_side = {**bus_params, **({"vehicle_positions_m": [float(v) for v in s.vehicle_positions_m]}
+                                     if s.vehicle_positions_m else {})}
     if s.can.interface == VIRTUAL:
-        link: tuple[NodeSpec, ...] = (NodeSpec("swarmlink_hil", "mavts_swarmlink", "swarmlink_hil", load_side),)
+        link: tuple[NodeSpec, ...] = (NodeSpec("swarmlink_hil", "mavts_swarmlink", "swarmlink_hil",
+                                               {**load_side, **vehicle_side}),)
     else:
         link = (NodeSpec("swarmlink", "mavts_swarmlink", "swarmlink", load_side),
-                NodeSpec("vehicle_bridge", "mavts_swarmlink", "vehicle_bridge", bus_params))
+                NodeSpec("vehicle_bridge", "mavts_swarmlink", "vehicle_bridge", vehicle_side))
     obstacles = list(s.obstacles_flat_m) or [0.0]  # decision's "none" (ROS cannot declare an empty array)
     return (
         NodeSpec("recorder", "mavts_bringup", "recorder", {"output_path": s.recording_path}, role="recorder"),
@@ -199,6 +204,7 @@ def build_settings(config: str, scenario: str, can: str, seed: int, out_dir: str
         goal_position_m=tuple(realised.goal_position_m.tolist()),
         goal_rotation_vector_rad=tuple(sc.goal_rotation_vector_rad.tolist()),
         vehicle_count=int(airframe.vehicle_positions_m.shape[0]), max_thrust_N=float(airframe.vehicle.max_thrust_N),
+        vehicle_positions_m=tuple(float(v) for v in airframe.vehicle_positions_m.ravel().tolist()),
         tilt_cos_band=sc.constraints.load_tilt_cos, joint_cos_min=sc.constraints.joint_cos_min,
         angular_rate_max_rad_s=sc.constraints.angular_rate_max_rad_s, obstacles_flat_m=obstacles,
         takeoff_height_m=takeoff_height_m, flight_timeout_s=duration, step_timeout_s=step_timeout_s,
