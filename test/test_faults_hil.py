@@ -147,11 +147,10 @@ def test_decision_holds_then_lands_when_a_vehicle_goes_offline() -> None:
 
 # ----------------------------------------------------------------------------- the rows in the node graph
 def _installed(env: dict[str, str]) -> None:
-    import os
+    from support.processes import find_installed
     for package, executable in (("mavts_plant", "plant"), ("mavts_controller", "controller"),
                                 ("mavts_controller", "decision"), ("mavts_swarmlink", "swarmlink_hil")):
-        if not any((Path(p) / "lib" / package / executable).is_file()
-                   for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p):
+        if find_installed(env, package, executable) is None:
             pytest.skip(f"{package}/{executable} is not installed (scripts/mavts setup)")
 
 

@@ -31,6 +31,7 @@ from typing import Any
 from mavts_bringup.hil_graph import (CAN_LOG_FILE, DEFAULT_CONFIG, DEFAULT_NAMESPACE, DEFAULT_SCENARIO,
                                      DEFAULT_TAKEOFF_HEIGHT_M, RECORDING_FILE, GraphSettings, NodeSpec, build_settings,
                                      check_namespace, graph_nodes)
+from mavts_bringup.node_processes import child_environment, installed_executable
 from mavts_bringup.realtime import DEFAULT_PRIORITY, Scheduling, choose_scheduling, enter_realtime, parse_priority
 from mavts_plant.study.atomic_files import write_json_atomic
 
@@ -75,12 +76,7 @@ def child_setup(realtime_priority: int) -> None:
 # ----------------------------------------------------------------------------- processes
 def resolve_command(spec: NodeSpec, env: dict[str, str]) -> list[str]:
     """``lib/<package>/<executable>`` over AMENT_PREFIX_PATH, as ``ros2 run`` finds it."""
-    for prefix in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
-        candidate = Path(prefix) / "lib" / spec.package / spec.executable
-        if prefix and candidate.is_file() and os.access(candidate, os.X_OK):
-            return [str(candidate)]
-    raise FileNotFoundError(f"{spec.package}/{spec.executable} is not installed under AMENT_PREFIX_PATH "
-                            "(run scripts/mavts setup, or source scripts/activate)")
+    return [installed_executable(env, spec.package, spec.executable)]
 
 
 def process_group_cpu_s() -> dict[int, float]:
@@ -229,19 +225,6 @@ class Interrupt:
 
     def __call__(self, signum: int, _frame: Any) -> None:
         self.signal = signum
-
-
-def child_environment(domain_id: int) -> dict[str, str]:
-    env = dict(os.environ)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")  # DDS stays on loopback unless the user says
-    env["ROS_DOMAIN_ID"] = str(domain_id)
-    env["PYTHONUNBUFFERED"] = "1"
-    env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
-    # Our own nodes may run as `python -m` before their entry points are installed:
-    # make them import from the same checkout as this orchestrator.
-    source_root = str(Path(__file__).resolve().parents[1])
-    env["PYTHONPATH"] = os.pathsep.join(p for p in (source_root, env.get("PYTHONPATH", "")) if p)
-    return env
 
 
 class Progress:

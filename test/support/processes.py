@@ -14,6 +14,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
+from mavts_bringup.node_processes import find_executable, stop_group
 
 READY_LINE = "ready"
 """What a helper process prints (a line of its own) once it is up: busy_publisher, record_writer, the talkers."""
@@ -24,11 +25,7 @@ LOG_TAIL_CHARS = 3000
 
 def find_installed(env: Mapping[str, str], package: str, executable: str) -> Path | None:
     """``lib/<package>/<executable>`` in the first AMENT_PREFIX_PATH prefix that has it, as ``ros2 run`` finds it."""
-    for prefix in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
-        candidate = Path(prefix) / "lib" / package / executable
-        if prefix and candidate.is_file() and os.access(candidate, os.X_OK):
-            return candidate
-    return None
+    return find_executable(env, package, executable)
 
 
 def installed_executable(env: Mapping[str, str], package: str, executable: str) -> str:
@@ -56,13 +53,7 @@ def group_alive(pgid: int) -> bool:
 
 def stop_process_group(process: subprocess.Popen) -> None:
     """SIGINT the process's group (started in a session of its own), then SIGKILL it if it lingers."""
-    if process.poll() is None:
-        os.killpg(process.pid, signal.SIGINT)
-        try:
-            process.wait(timeout=STOP_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            os.killpg(process.pid, signal.SIGKILL)
-            process.wait(timeout=STOP_TIMEOUT_S)
+    stop_group(process, STOP_TIMEOUT_S)
 
 
 def interrupt(process: subprocess.Popen, timeout_s: float = STOP_TIMEOUT_S) -> int:

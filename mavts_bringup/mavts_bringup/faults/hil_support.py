@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import time
 from contextlib import contextmanager
@@ -17,12 +16,12 @@ from pathlib import Path
 from typing import Callable, Iterator
 
 import rclpy
+from mavts_bringup.node_processes import child_environment, installed_executable, stop_group
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
 DOMAIN_ID_SPAN = 100
-STOP_TIMEOUT_S = 10.0
 
 
 def domain_id() -> int:
@@ -32,36 +31,11 @@ def domain_id() -> int:
 
 
 def child_env(domain: int) -> dict[str, str]:
-    env = dict(os.environ)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    env["ROS_DOMAIN_ID"] = str(domain)
-    env["PYTHONUNBUFFERED"] = "1"
-    env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
-    return env
+    return child_environment(domain)
 
 
 def executable(package: str, name: str, env: dict[str, str]) -> str:
-    """``lib/<package>/<name>`` over AMENT_PREFIX_PATH; FileNotFoundError says how to install it."""
-    for prefix in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
-        candidate = Path(prefix) / "lib" / package / name
-        if prefix and candidate.is_file() and os.access(candidate, os.X_OK):
-            return str(candidate)
-    raise FileNotFoundError(f"{package}/{name} is not installed under AMENT_PREFIX_PATH "
-                            "(scripts/mavts setup, then source scripts/activate)")
-
-
-def stop_group(process: subprocess.Popen) -> None:
-    """SIGCONT (a row may have left it stopped), SIGINT the group, SIGKILL what lingers."""
-    for sig in (signal.SIGCONT, signal.SIGINT):
-        try:
-            os.killpg(process.pid, sig)
-        except ProcessLookupError:
-            return
-    try:
-        process.wait(timeout=STOP_TIMEOUT_S)
-    except subprocess.TimeoutExpired:
-        os.killpg(process.pid, signal.SIGKILL)
-        process.wait(timeout=STOP_TIMEOUT_S)
+    return installed_executable(env, package, name)
 
 
 @contextmanager

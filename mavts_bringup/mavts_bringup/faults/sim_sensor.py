@@ -15,9 +15,8 @@ import signal
 import subprocess
 import time
 from collections.abc import Callable
-from pathlib import Path
 
-from mavts_bringup.faults.hil_support import spin_until
+from mavts_bringup.faults.hil_support import child_env, domain_id, executable, spin_until
 from mavts_bringup.faults.model import FaultCase, FaultContext, FaultResult
 
 PERIOD_S = 0.01
@@ -39,15 +38,6 @@ STOP_DETECTION_BOUND_S = 0.25
 """A stopped stream is ``state_timeout_s`` (0.1 s) without a sample, reported by the next status (0.1 s)."""
 
 
-def _executable(name: str) -> str:
-    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
-        candidate = Path(prefix) / "lib" / "mavts_controller" / name
-        if prefix and candidate.is_file() and os.access(candidate, os.X_OK):
-            return str(candidate)
-    raise RuntimeError("mavts_controller/controller is not installed under AMENT_PREFIX_PATH "
-                       "(run inside scripts/activate or scripts/mavts faults)")
-
-
 def _stamp_s(stamp) -> float:
     return stamp.sec + 1e-9 * stamp.nanosec
 
@@ -63,11 +53,9 @@ def drive(ctx: FaultContext, inject: Callable[[int, object], object | None] | No
     from mavts_controller.nodes.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS
     from mavts_msgs.msg import ControllerStatus, FlightMode, LoadReference, LoadState, VehicleSetpointArray
 
-    # the caller's private domain (the tests give one), else one of this process's own
-    domain = int(os.environ.get("ROS_DOMAIN_ID") or 1 + (os.getpid() + ctx.seed) % 100)
-    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"),
-           "ROS_DOMAIN_ID": str(domain), "PYTHONUNBUFFERED": "1"}
-    command = [_executable("controller"), "--ros-args", "-p", "tilt_cos_min:=0.95", "-p", "tilt_cos_max:=1.0"]
+    domain = domain_id()  # the caller's private domain (the tests give one), else one of this process's own
+    env = child_env(domain)
+    command = [executable("mavts_controller", "controller", env), "--ros-args", "-p", "tilt_cos_min:=0.95", "-p", "tilt_cos_max:=1.0"]
     seen: dict = {"status": [], "setpoints": [], "sent": [], "corrupt_stamps": set(), "window": None}
     context = Context()
     with open(ctx.out_dir / "controller.log", "w", encoding="utf-8") as log:
