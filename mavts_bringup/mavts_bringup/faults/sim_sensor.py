@@ -10,13 +10,11 @@ corrupt sample would be seen.
 from __future__ import annotations
 
 import math
-import os
-import signal
 import subprocess
 import time
 from collections.abc import Callable
 
-from mavts_bringup.faults.hil_support import child_env, domain_id, executable, spin_until
+from mavts_bringup.faults.hil_support import child_env, client_node, domain_id, executable, node_process, spin_until
 from mavts_bringup.faults.model import FaultCase, FaultContext, FaultResult
 
 PERIOD_S = 0.01
@@ -46,76 +44,56 @@ def drive(ctx: FaultContext, inject: Callable[[int, object], object | None] | No
           on_window: Callable[[subprocess.Popen], None] | None = None) -> dict:
     """Run the node, fly, and pass sample k of the window through ``inject(k, msg)`` (None: not sent);
     ``on_window(process)`` is called once as the window opens (e.g. to signal one of the node's processes)."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-
     from mavts_controller.nodes.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS
     from mavts_msgs.msg import ControllerStatus, FlightMode, LoadReference, LoadState, VehicleSetpointArray
 
     domain = domain_id()  # the caller's private domain (the tests give one), else one of this process's own
     env = child_env(domain)
-    command = [executable("mavts_controller", "controller", env), "--ros-args", "-p", "tilt_cos_min:=0.95", "-p", "tilt_cos_max:=1.0"]
+    command = [executable("mavts_controller", "controller", env), "--ros-args", "-p", "tilt_cos_min:=0.95",
+               "-p", "tilt_cos_max:=1.0"]
     seen: dict = {"status": [], "setpoints": [], "sent": [], "corrupt_stamps": set(), "window": None}
-    context = Context()
-    with open(ctx.out_dir / "controller.log", "w", encoding="utf-8") as log:
-        process = subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
-        rclpy.init(context=context, domain_id=domain)
-        node = rclpy.create_node("fault_sensor_injector", context=context)
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
-        try:
-            now = lambda: time.monotonic()  # noqa: E731 - the rows' one time base
-            node.create_subscription(ControllerStatus, "controller/status", lambda m: seen["status"].append((now(), m)),
-                                     DIAGNOSTIC_QOS)
-            node.create_subscription(VehicleSetpointArray, "controller/setpoints",
-                                     lambda m: seen["setpoints"].append((now(), _stamp_s(m.load_state_stamp))),
-                                     CONTROL_QOS)
-            state_pub = node.create_publisher(LoadState, "load/state", CONTROL_QOS)
-            ref_pub = node.create_publisher(LoadReference, "reference", COMMAND_QOS)
+    with node_process(command, env, ctx.out_dir / "controller.log") as process, \
+            client_node("fault_sensor_injector", domain) as (node, executor):
+        now = lambda: time.monotonic()  # noqa: E731 - the rows' one time base
+        node.create_subscription(ControllerStatus, "controller/status", lambda m: seen["status"].append((now(), m)),
+                                 DIAGNOSTIC_QOS)
+        node.create_subscription(VehicleSetpointArray, "controller/setpoints",
+                                 lambda m: seen["setpoints"].append((now(), _stamp_s(m.load_state_stamp))),
+                                 CONTROL_QOS)
+        state_pub = node.create_publisher(LoadState, "load/state", CONTROL_QOS)
+        ref_pub = node.create_publisher(LoadReference, "reference", COMMAND_QOS)
 
-            def publish() -> None:
-                message = LoadState()
-                message.header.frame_id = "world"
-                message.header.stamp = node.get_clock().now().to_msg()
-                message.pose.orientation.w = 1.0
-                window = seen["window"]
-                if inject is not None and window is not None and window[0] <= now() < window[0] + window_s:
-                    k = window[1]
-                    window[1] += 1
-                    message = inject(k, message)
-                    if message is None:
-                        return
-                    seen["corrupt_stamps"].add(_stamp_s(message.header.stamp))
-                    seen["sent"].append(now())
-                state_pub.publish(message)
+        def publish() -> None:
+            message = LoadState()
+            message.header.frame_id = "world"
+            message.header.stamp = node.get_clock().now().to_msg()
+            message.pose.orientation.w = 1.0
+            window = seen["window"]
+            if inject is not None and window is not None and window[0] <= now() < window[0] + window_s:
+                k = window[1]
+                window[1] += 1
+                message = inject(k, message)
+                if message is None:
+                    return
+                seen["corrupt_stamps"].add(_stamp_s(message.header.stamp))
+                seen["sent"].append(now())
+            state_pub.publish(message)
 
-            node.create_timer(PERIOD_S, publish)
-            if not spin_until(executor, lambda: bool(seen["status"]) or process.poll() is not None, START_TIMEOUT_S) \
-                    or process.poll() is not None:
-                raise RuntimeError(f"the controller node did not start (log {ctx.out_dir / 'controller.log'})")
-            reference = LoadReference(mode=FlightMode(mode=FlightMode.TAKEOFF))
-            reference.header.frame_id = "world"
-            reference.target_pose.position.z = -2.0
-            reference.target_pose.orientation.w = 1.0
-            ref_pub.publish(reference)
-            spin_until(executor, lambda: any(m.solve_success for _, m in seen["status"]), 20.0)
-            spin_until(executor, lambda: False, FLY_BEFORE_S)
-            seen["window"] = [now(), 0]
-            if on_window is not None:
-                on_window(process)
-            spin_until(executor, lambda: False, window_s + AFTER_S)
-        finally:
-            executor.shutdown()
-            node.destroy_node()
-            rclpy.try_shutdown(context=context)
-            if process.poll() is None:
-                os.killpg(process.pid, signal.SIGINT)
-                try:
-                    process.wait(timeout=10.0)
-                except subprocess.TimeoutExpired:
-                    os.killpg(process.pid, signal.SIGKILL)
-                    process.wait(timeout=10.0)
+        node.create_timer(PERIOD_S, publish)
+        if not spin_until(executor, lambda: bool(seen["status"]) or process.poll() is not None, START_TIMEOUT_S) \
+                or process.poll() is not None:
+            raise RuntimeError(f"the controller node did not start (log {ctx.out_dir / 'controller.log'})")
+        reference = LoadReference(mode=FlightMode(mode=FlightMode.TAKEOFF))
+        reference.header.frame_id = "world"
+        reference.target_pose.position.z = -2.0
+        reference.target_pose.orientation.w = 1.0
+        ref_pub.publish(reference)
+        spin_until(executor, lambda: any(m.solve_success for _, m in seen["status"]), 20.0)
+        spin_until(executor, lambda: False, FLY_BEFORE_S)
+        seen["window"] = [now(), 0]
+        if on_window is not None:
+            on_window(process)
+        spin_until(executor, lambda: False, window_s + AFTER_S)
     seen["window"] = (seen["window"][0], seen["window"][0] + window_s) if seen["window"] else None
     return seen
 
