@@ -30,7 +30,7 @@ CASES: tuple[FaultCase, ...] = (
                   "on swarmlink/link_health",
         reaction="the vehicles' failsafe (level, hover share, hold then descent) bridges the restart; no "
                  f"vehicle's commanded thrust changes by more than {hil_restart.THRUST_JUMP_BOUND_N:.2f} N "
-                 "(T_m / 4) from one command to the next, the hand-back included",
+                 "(T_m / 4) from one command to the next while the load is airborne, the hand-back included",
         recovery="the restarted controller starts its nominal from the measured state (first nominal within "
                  f"{hil_restart.NOMINAL_START_BOUND_M:g} m of it) and says so in controller/status "
                  "(nominal_initialised); the vehicles re-engage; the load is back at the goal",
@@ -43,7 +43,8 @@ CASES: tuple[FaultCase, ...] = (
         detection=f"every vehicle FAILSAFE on the bus within {hil_node.DETECTION_BOUND_S:.2f} s (no setpoint "
                   "frames)",
         reaction="the vehicles' failsafe bridges the restart; no vehicle's commanded thrust changes by more "
-                 f"than {hil_restart.THRUST_JUMP_BOUND_N:.2f} N (T_m / 4) from one command to the next",
+                 f"than {hil_restart.THRUST_JUMP_BOUND_N:.2f} N (T_m / 4) from one command to the next while "
+                 "the load is airborne",
         recovery="the restarted node re-arms the vehicles from the reference; they re-engage after the "
                  "recovery ticks; the load is back at the goal. Where vcan0 is missing the row is not injected "
                  "and fails, saying so",

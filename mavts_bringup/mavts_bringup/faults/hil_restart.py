@@ -4,8 +4,9 @@ The controller runs under :mod:`mavts_bringup.faults.hil_respawn` (as a node wit
 harness SIGKILLs the running instance. Judged from the recording: the vehicles' failsafe bridges the gap
 (``vehicles/telemetry``); the restarted controller says it started its nominal from the measured state
 (``controller/status.nominal_initialised``, and the first ``controller/nominal`` begins at the measured
-``load/state``); the commanded thrust of every vehicle (``plant/vehicle_commands``, what the flight
-controllers track) changes by no more than a stated bound from one tick to the next, the hand-back included;
+``load/state``); while the load is airborne the commanded thrust of every vehicle (``plant/vehicle_commands``,
+what the flight controllers track) changes by no more than a stated bound from one tick to the next, the
+hand-back included;
 the load is back at the goal afterwards. The Swarmlink row needs SocketCAN (``vcan0``): on the virtual bus the
 Swarmlink node shares its process with the simulated vehicles, so killing it would kill the vehicles too; where
 ``vcan0`` is missing the row is not injected and says why (a failing row, never a dropped one).
@@ -62,19 +63,27 @@ def _analyse(rows: dict, kill_s: float, restart_s: float | None) -> dict:
     out["setpoints_again_after_s"] = None if first_setpoint is None else first_setpoint - kill_s
     resumed = next((t for t, m in commands if t >= kill_s + 0.1 and m.tick), None)
     out["reengaged_after_s"] = None if resumed is None else resumed - kill_s
-    window = [m for t, m in commands if kill_s - 1.0 <= t <= (resumed or kill_s) + 5.0]
-    jumps = [max(abs(b.thrust_n - a.thrust_n) for a, b in zip(m0.setpoints, m1.setpoints))
-             for m0, m1 in zip(window, window[1:]) if len(m0.setpoints) == len(m1.setpoints)]
-    out["max_thrust_step_n"] = max(jumps) if jumps else None
+    heights = [(t, GROUND_Z_M - m.pose.position.z) for t, m in states if t >= kill_s - 1.0]
+
+    def airborne(t_s: float) -> bool:
+        return next((h for ts, h in heights if ts >= t_s), 0.0) > AIRBORNE_M
+
+    # A step counts while the load is airborne: an outage longer than the failsafe's hold and descent lands
+    # the load (motors off), and the hand-back is then a take-off from the ground, reported on its own.
+    window = [(t, m) for t, m in commands if kill_s - 1.0 <= t <= (resumed or kill_s) + 5.0]
+    steps = [(airborne(t1), max(abs(b.thrust_n - a.thrust_n) for a, b in zip(m0.setpoints, m1.setpoints)))
+             for (_t0, m0), (t1, m1) in zip(window, window[1:]) if len(m0.setpoints) == len(m1.setpoints)]
+    in_flight = [step for up, step in steps if up]
+    on_ground = [step for up, step in steps if not up]
+    out["max_thrust_step_n"] = max(in_flight) if in_flight else None
+    out["max_thrust_step_on_ground_n"] = max(on_ground) if on_ground else None
     # Motors-off ticks of the restarted controller (before its first reference it counts as IDLE): harmless
     # while fewer than RECOVERY_TICKS in a row; what matters is that no flight controller tracks them airborne.
     out["motors_off_setpoints_after_restart"] = sum(
         1 for t, m in rows["controller/setpoints"] if restart_s is not None and t >= restart_s
         and t <= (resumed or restart_s) + 1.0 and all(s.thrust_n == 0.0 for s in m.setpoints))
-    heights = [(t, GROUND_Z_M - m.pose.position.z) for t, m in states if t >= kill_s]
     out["motors_off_tracked_airborne"] = sum(
-        1 for t, m in commands if t >= kill_s and all(s.thrust_n == 0.0 for s in m.setpoints)
-        and next((h for ts, h in heights if ts >= t), 0.0) > AIRBORNE_M)
+        1 for t, m in commands if t >= kill_s and all(s.thrust_n == 0.0 for s in m.setpoints) and airborne(t))
     out["tilt_cos_min"] = min((1.0 - 2.0 * (m.pose.orientation.x ** 2 + m.pose.orientation.y ** 2)
                                for t, m in states if kill_s <= t <= (resumed or kill_s) + 5.0), default=None)
     out["min_height_m"] = min((GROUND_Z_M - m.pose.position.z for t, m in states if t >= kill_s), default=None)
