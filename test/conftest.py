@@ -11,9 +11,9 @@ Markers (``-m "not ros"``, ``-m "not slow"``):
   of a module that imports ROS, directly or through a project module or test
   helper (read with ``ast``, see ``support.imports``);
 * ``vcan`` is set here on every test that requests the ``vcan0`` fixture;
-* ``slow`` is set by hand on the HIL flights, campaigns, long simulations and the
-  100 000-frame fuzz (each more than about 5 s, measured with ``--durations``), so
-  ``-m "not slow"`` is the quick loop.
+* ``slow`` is set by hand on the HIL flights, campaigns, long simulations, the
+  100 000-frame fuzz and the node and CLI runs (each more than about 5 s on a quiet
+  machine, measured with ``--durations``), so ``-m "not slow"`` is the quick loop.
 """
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ from support.project import REPO, activated_env
 MARKERS = {
     "ros": "needs ROS: starts ROS processes or imports rclpy or messages (set automatically by conftest)",
     "vcan": "needs a SocketCAN vcan0 interface (set automatically by the vcan0 fixture)",
-    "slow": "HIL flights, campaigns, long simulations and the long fuzz: tests of more than about 5 s",
+    "slow": "HIL flights, campaigns, long simulations, the long fuzz, node and CLI runs: tests of more than about 5 s",
 }
 ROS_FIXTURES = frozenset({"ros_env", "rclpy"})
 """Fixtures that give a test ROS; a test requesting one is marked ``ros``."""

@@ -4,8 +4,8 @@ The client gets its own rclpy Context bound to the same private ROS_DOMAIN_ID
 as the process under test, so tests never see each other's traffic, and
 discovery stays on loopback (conftest sets ROS_AUTOMATIC_DISCOVERY_RANGE).
 
-Importing this module skips the importing test module where rclpy is missing
-(pytest outside ``scripts/mavts test``); import it before any other ROS module.
+Importing this module fails the importing test module where rclpy is missing
+(pytest outside ``scripts/mavts test``), naming the reason; import it before any other ROS module.
 """
 from __future__ import annotations
 
@@ -15,9 +15,11 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import NamedTuple
 
-import pytest
-
-rclpy = pytest.importorskip("rclpy", reason="rclpy comes with the ROS environment (scripts/mavts test)")
+try:
+    import rclpy
+except ImportError as missing:
+    raise ImportError(f"{missing}: rclpy comes with the ROS environment; run the tests with scripts/mavts test") \
+        from missing
 
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402

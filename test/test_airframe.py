@@ -113,7 +113,15 @@ def test_bad_yaml_raises_naming_field_value_bound(path, value, match):
 def test_unknown_key_and_missing_section_rejected():
     raw = copy.deepcopy(_raw("paper_6quad"))
     raw["gains"]["k_typo"] = 1.0
-    with pytest.raises(ValueError, match="unknown keys.*k_typo"):
+    with pytest.raises(ValueError, match="unknown key 'gains.k_typo'"):
+        af.airframe_from_dict(raw)
+    raw = copy.deepcopy(_raw("paper_6quad"))
+    raw["gravity_m_s"] = 9.8  # a typo at the top level: refused, not run on the default gravity
+    with pytest.raises(ValueError, match="unknown key 'gravity_m_s'; did you mean 'gravity_m_s2'"):
+        af.airframe_from_dict(raw)
+    raw = copy.deepcopy(_raw("paper_6quad"))
+    raw["mpc"]["horizn_s"] = raw["mpc"].pop("horizon_s")
+    with pytest.raises(ValueError, match="unknown key 'mpc.horizn_s'; did you mean 'mpc.horizon_s'"):
         af.airframe_from_dict(raw)
     raw = copy.deepcopy(_raw("paper_6quad"))
     del raw["limits"]

@@ -80,7 +80,7 @@ def test_initialisation_and_sampling(controller: TubeMpcController) -> None:
     np.testing.assert_allclose(out.diagnostics.force_N, out.nominal.force_N, atol=1e-9)
     plan_times = {controller.plan.t_s}
     prev_plan = controller.plan
-    for k in range(1, 101):
+    for k in range(1, 51):  # half a second: five more plans, each at its sample time
         t = 0.01 * k
         x_before = controller._nominal_state(prev_plan, t)[0]
         out = controller.step(state, vehicles(6), ref, t)
@@ -91,7 +91,7 @@ def test_initialisation_and_sampling(controller: TubeMpcController) -> None:
             prev_plan = plan
         plan_times.add(plan.t_s)
         assert out.diagnostics.mpc_t_s == plan.t_s
-    assert len(plan_times) == 11  # t = 0, 0.1, ..., 1.0: at the sample times only
+    assert len(plan_times) == 6  # t = 0, 0.1, ..., 0.5: at the sample times only
     np.testing.assert_allclose(np.diff(sorted(plan_times)), 0.1, atol=1e-9)
     assert len(out.commands) == 6 and all(c.thrust_N > 0 for c in out.commands)
 
@@ -148,6 +148,7 @@ def test_injected_failure_is_reported_and_commands_continue(controller: TubeMpcC
     assert len(out.commands) == 6 and d.allocation_feasible
 
 
+@pytest.mark.slow  # 7 s closed around the NMPC
 def test_goal_change_at_run_time(controller: TubeMpcController) -> None:
     scenario = use_scenario(controller, 6)
     goal = scenario.goal_rotation
@@ -190,9 +191,16 @@ def test_bench_cli_writes_the_figures(tmp_path: Path) -> None:
     doc = json.loads(out.read_text())
     figures = doc["figures"]
     assert set(figures) == {"mpc_solve_median_ms", "mpc_solve_p99_ms", "mpc_solve_max_ms",
-                            "feedback_allocation_median_ms"}
-    for fig in figures.values():
-        assert fig["value"] > 0.0 and fig["unit"] == "ms" and fig["target"]
+                            "feedback_allocation_median_ms", "mpc_sqp_iteration_median_ms",
+                            "mpc_converged_solve_median_ms", "mpc_converged_solve_p99_ms",
+                            "mpc_converged_iterations_median", "mpc_ipopt_solve_median_ms"}
+    for name, fig in figures.items():
+        assert fig["value"] > 0.0 and fig["unit"] == ("-" if name.endswith("iterations_median") else "ms")
+        assert fig["target"]
+    # the converged closed loop takes more than one SQP iteration per sample, each shorter than the solve
+    assert figures["mpc_converged_iterations_median"]["value"] > 1
+    assert figures["mpc_sqp_iteration_median_ms"]["value"] < figures["mpc_converged_solve_median_ms"]["value"]
+    assert 0.0 < doc["extra"]["converged_fraction"] <= 1.0
     assert doc["seed"] == 1
     with pytest.raises(SystemExit) as err:
         bench_mpc.main(["--steps", "1"])

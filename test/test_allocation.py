@@ -9,8 +9,9 @@ from mavts_controller.so3 import exp_so3, log_so3
 SEED = 41
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def six(paper_airframe, paper_model):
+    # built for each test (0.1 ms): the mutation run credits a constructor only to the tests that call it
     return paper_airframe, paper_model, Allocator(paper_model, paper_airframe)
 
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ros_harness import node_under_test, spin_until  # first: skips this module where rclpy is missing
+from ros_harness import node_under_test, spin_until  # first: fails this module, saying why, where rclpy is missing
 from mavts_controller.nodes.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS
 
 from mavts_msgs.msg import (ControllerStatus, FlightMode, LoadReference, LoadState, NominalTrajectory,
@@ -14,6 +14,7 @@ from mavts_msgs.msg import (ControllerStatus, FlightMode, LoadReference, LoadSta
 
 START_TIMEOUT_S = 300.0  # a first start compiles the NMPC (cached afterwards)
 TIMEOUT_S = 20.0
+STATE_PERIOD_S = 0.01  # the load/state samples this test publishes
 
 
 def resting_state(stamp) -> LoadState:
@@ -47,12 +48,19 @@ def test_controller_contract(ros_env: dict[str, str], tmp_path: Path) -> None:
         node.create_subscription(NominalTrajectory, "/c/controller/nominal", nominal.append, DIAGNOSTIC_QOS)
         state_pub = node.create_publisher(LoadState, "/c/load/state", CONTROL_QOS)
         reference_pub = node.create_publisher(LoadReference, "/c/reference", COMMAND_QOS)
-        node.create_timer(0.01, lambda: state_pub.publish(resting_state(node.get_clock().now().to_msg())))
+        node.create_timer(STATE_PERIOD_S, lambda: state_pub.publish(resting_state(node.get_clock().now().to_msg())))
 
         def alive() -> bool:
             assert process.poll() is None, log.read_text()[-3000:]
             return bool(status)
         assert spin_until(executor, alive, START_TIMEOUT_S), log.read_text()[-3000:]
+        # Load states but no reference yet: nothing goes out, not even motors-off (the load may be in
+        # the air with the vehicles in their failsafe, as after a restart), and the status says why.
+        def waiting_for_reference() -> bool:
+            return sum("no reference yet" in m.fallback_reason for m in status) >= 3
+        assert spin_until(executor, waiting_for_reference, TIMEOUT_S), [m.fallback_reason for m in status[-3:]]
+        assert setpoints == [], f"{len(setpoints)} setpoint messages before any reference"
+        reference_pub.publish(reference(FlightMode.IDLE, 0.0))
         assert spin_until(executor, lambda: len(setpoints) > 20, TIMEOUT_S)
         assert all(s.thrust_n == 0.0 for _, m in setpoints for s in m.setpoints), "IDLE: motors off"
 
@@ -61,9 +69,12 @@ def test_controller_contract(ros_env: dict[str, str], tmp_path: Path) -> None:
         climbing = len(setpoints)
         assert spin_until(executor, lambda: len(setpoints) > climbing + 200, TIMEOUT_S)
         recent = setpoints[-200:]
-        times = np.array([t for t, _ in recent])
-        rate_hz = (len(times) - 1) / (times[-1] - times[0])
-        assert 60.0 < rate_hz < 140.0, f"setpoints at {rate_hz:.1f} Hz, expected about 100"
+        # One tick per load/state sample (100 Hz here): judged on the stamps of the samples the setpoints
+        # came from, not on when they reached this process (a loaded machine delays delivery, not ticks).
+        stamps = np.array([m.load_state_stamp.sec + m.load_state_stamp.nanosec * 1e-9 for _, m in recent])
+        assert len(set(stamps)) == len(stamps), "a load/state sample gave more than one tick"
+        period_s = float(np.median(np.diff(stamps)))
+        assert 0.5 * STATE_PERIOD_S < period_s < 1.5 * STATE_PERIOD_S, f"ticks every {period_s * 1e3:.1f} ms"
         sums = [round(sum(s.thrust_n for s in m.setpoints), 2) for _, m in recent]
         assert all(total > 10.0 for total in sums), f"take-off commands thrust: {sums[:10]} ... {sums[-10:]}"
         assert [s.vehicle_id for s in recent[-1][1].setpoints] == [1, 2, 3]
@@ -73,11 +84,10 @@ def test_controller_contract(ros_env: dict[str, str], tmp_path: Path) -> None:
 
         # A goal outside the tilt band: refused by the NMPC, the take-off goal stays in force.
         reference_pub.publish(reference(FlightMode.FLIGHT, -2.0, tilt_rad=0.6))
-        time.sleep(0.5)
+        assert spin_until(executor, lambda: "reference refused" in log.read_text(), TIMEOUT_S), log.read_text()[-3000:]
         before = len(setpoints)
         assert spin_until(executor, lambda: len(setpoints) > before + 50, TIMEOUT_S)
         assert process.poll() is None
-        assert "reference refused" in log.read_text()
         target = nominal[-1].poses[-1].orientation
         assert abs(target.x) < 0.05, "the nominal still heads for the level take-off goal"
 

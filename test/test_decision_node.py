@@ -4,7 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from ros_harness import node_under_test, ros_args, spin_until  # first: skips this module where rclpy is missing
+from ros_harness import node_under_test, ros_args, spin_until  # first: fails this module, saying why, where rclpy is missing
 from geometry_msgs.msg import PoseStamped
 from mavts_controller.nodes.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS, OPERATOR_QOS
 from mavts_controller.so3 import quaternion_from_rotation
@@ -37,6 +37,7 @@ def goal(x_m: float, y_m: float, z_m: float, q_wxyz: tuple[float, float, float, 
     return message
 
 
+@pytest.mark.slow  # a decision node driven through its modes: ~8 s
 def test_decision_refuses_bad_goals_and_illegal_transitions(ros_env: dict[str, str], tmp_path: Path) -> None:
     with node_under_test(ros_env, tmp_path, "mavts_controller", "decision", "/t",
                          {"obstacles": "[1.0, 0.0, 5.0, 1.5]"}) as (process, log, node, executor):
@@ -88,6 +89,7 @@ def test_decision_refuses_bad_goals_and_illegal_transitions(ros_env: dict[str, s
         assert (target.x, target.y, target.z) == pytest.approx((0.0, 0.0, 0.0))
 
 
+@pytest.mark.slow  # starts the node once per bad parameter: ~5 s
 def test_out_of_range_parameter_is_refused_at_start(ros_env: dict[str, str], tmp_path: Path) -> None:
     command = [installed_executable(ros_env, "mavts_controller", "decision"),
                *ros_args(parameters={"tilt_cos_min": "1.5"})]

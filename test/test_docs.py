@@ -66,11 +66,35 @@ def test_bench_block_renders_the_json(tmp_path):
     assert "seed 3" in body and "load_average 0.5" in body
 
 
+def test_campaign_and_guarantee_blocks_render_a_summary(tmp_path):
+    row = {"actuator_time_constant_s": 0.041, "trials": 4, "stable": 4, "constraints_fulfilled": 3,
+           "worst_max_tube_excursion_ratio": 0.5, "p99_max_tube_excursion_ratio": 0.4,
+           "worst_max_attitude_tube_excursion_ratio": 0.25, "p99_max_attitude_tube_excursion_ratio": 0.2,
+           "worst_wrench_outside_admissible_fraction": 0.05, "p99_wrench_outside_admissible_fraction": 0.04,
+           "worst_max_wrench_outside_admissible.force_N": 12.5, "worst_max_wrench_outside_admissible.torque_Nm": 0.0,
+           "attitude_tracking": {"worst_delta_R_p99": 0.25}}
+    (tmp_path / "s.json").write_text(json.dumps({"rows": [row], "trials_per_tau": 4, "seeds": [0, 3],
+                                                 "scenario": "paper"}))
+    renderer = doc_blocks.Renderer(tmp_path)
+    body = renderer.render("campaign s.json")
+    assert "| 0.041 | 4 | 4 | 3 | 0.25 (0.20) | 0.50 (0.40) | n/a (n/a) |" in body and "12.50 / 0.00" in body
+    body = renderer.render("guarantee paper_6quad s.json")
+    from mavts_controller.tools import model_report
+    rep = model_report.build_report("paper_6quad", 0.25)
+    radius = rep["tube"]["position_m"]
+    row = f"| position ‖p̃‖ [m] | {radius:.4g} | none | none | 0.40 / 0.50 | {0.4 * radius:.3g} / {0.5 * radius:.3g} m |"
+    assert row in body
+    assert "Δ_R 0.25 (measured p99)" in body and "12.5 N / 0 N m outside" in body
+    assert f"k2 ≥ {rep['tube_worst_case']['k2_min_all_conditions']:.4g}" in body
+
+
 @pytest.mark.parametrize("spec, message", [
     ("model paper_6quad tube.no_such_radius", "'tube.no_such_radius'"),
     ("model paper_6quad", "needs 'model CONFIG KEY...'"),
     ("bench missing.json", "no file missing.json"),
     ("weather today", "kind 'weather' unknown"),
+    ("campaign missing.json", "no file missing.json"),
+    ("guarantee paper_6quad", "needs 'guarantee CONFIG FILE'"),
 ])
 def test_bad_block_specs_name_the_problem(renderer, spec, message):
     with pytest.raises(ValueError, match=re.escape(message)):

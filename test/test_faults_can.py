@@ -37,6 +37,7 @@ def test_can_row(name: str, tmp_path: Path) -> None:
     assert injected > 0, record["injections"]
 
 
+@pytest.mark.slow  # the 100 000-frame fuzz
 def test_can_fuzz_row(tmp_path: Path) -> None:
     result = run_case(select(["can_fuzz"])[0], tmp_path, seed=0)
     text = (tmp_path / "can_fuzz" / "fuzz.txt").read_text()

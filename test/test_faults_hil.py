@@ -147,18 +147,19 @@ def test_decision_holds_then_lands_when_a_vehicle_goes_offline() -> None:
 
 # ----------------------------------------------------------------------------- the rows in the node graph
 def _installed(env: dict[str, str]) -> None:
-    from support.processes import find_installed
+    """Fail, saying how to install it, when an executable of the graph is missing."""
+    from support.processes import installed_executable
     for package, executable in (("mavts_plant", "plant"), ("mavts_controller", "controller"),
                                 ("mavts_controller", "decision"), ("mavts_swarmlink", "swarmlink_hil")):
-        if find_installed(env, package, executable) is None:
-            pytest.skip(f"{package}/{executable} is not installed (scripts/mavts setup)")
+        installed_executable(env, package, executable)
 
 
 def _run_row(module: str, ros_env: dict[str, str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
              run: str = "run") -> dict:
     """Run the row ``run`` of ``mavts_bringup.faults.<module>`` in the test's ROS domain; its observations, it held."""
-    pytest.importorskip("rclpy", reason="the harness is a ROS client (scripts/mavts test)")
     import importlib
+
+    from ros_harness import rclpy  # noqa: F401 - the harness is a ROS client; fails saying why without rclpy
     _installed(ros_env)
     for key in ("ROS_DOMAIN_ID", "AMENT_PREFIX_PATH", "ROS_AUTOMATIC_DISCOVERY_RANGE", "PYTHONPATH",
                 "LD_LIBRARY_PATH"):
@@ -220,9 +221,6 @@ def _height_kept_while_the_failsafe_holds(seen: dict) -> None:
 
 @pytest.mark.slow
 @pytest.mark.ros
-@pytest.mark.xfail(strict=False, reason="known failure, shown as such: on a fresh clone the respawned controller "
-                   "sometimes takes 6 s to plan again and its hand-back steps the thrust by 9.9 N (bound 8.25 N); "
-                   "the fault table reports the row as failing when it does")
 def test_a_restarted_controller_starts_from_the_measured_state(ros_env: dict[str, str], tmp_path: Path,
                                                                monkeypatch: pytest.MonkeyPatch) -> None:
     from mavts_bringup.faults import hil_restart
@@ -230,7 +228,7 @@ def test_a_restarted_controller_starts_from_the_measured_state(ros_env: dict[str
     assert seen["failsafe_after_s"] <= hil_restart.DETECTION_BOUND_S
     assert seen["max_thrust_step_n"] <= hil_restart.THRUST_JUMP_BOUND_N
     assert seen["motors_off_tracked_airborne"] == 0, "motors off with the load airborne"
-    assert seen["motors_off_setpoints_after_restart"] < RECOVERY_TICKS
+    assert seen["motors_off_setpoints_after_restart"] == 0, "motors-off setpoints sent with the load airborne"
     assert seen["says_nominal_from_measured_state"]
     assert seen["nominal_start_offset_m"] <= hil_restart.NOMINAL_START_BOUND_M
     _height_kept_while_the_failsafe_holds(seen)
@@ -239,24 +237,18 @@ def test_a_restarted_controller_starts_from_the_measured_state(ros_env: dict[str
 
 
 @pytest.mark.slow
-def test_a_restarted_swarmlink_node_is_bridged_by_the_failsafe(vcan0: str, ros_env: dict[str, str], tmp_path: Path,
+def test_a_restarted_swarmlink_node_is_bridged_by_the_failsafe(ros_env: dict[str, str], tmp_path: Path,
                                                               monkeypatch: pytest.MonkeyPatch) -> None:
     from mavts_bringup.faults import hil_restart
     seen = _run_row("hil_restart", ros_env, tmp_path, monkeypatch, run="run_swarmlink")
+    assert seen["can"].startswith("socketcan:vcan0" if hil_restart.VCAN_DEVICE.exists() else "mavts_tcp:")
+    assert seen["failsafe_seen_on"] == "bus" and seen["bus_watch"]["status_frames"] > 0
     assert seen["failsafe_after_s"] <= hil_restart.DETECTION_BOUND_S
     assert seen["max_thrust_step_n"] <= hil_restart.THRUST_JUMP_BOUND_N
     assert seen["motors_off_tracked_airborne"] == 0, "motors off with the load airborne"
     _height_kept_while_the_failsafe_holds(seen)
     assert seen["final_goal_error_m"] <= 0.15
     assert seen["tilt_cos_min"] >= hil_restart.TILT_COS_MIN
-
-
-def test_without_vcan0_the_swarmlink_restart_row_fails_saying_why(tmp_path: Path) -> None:
-    from mavts_bringup.faults import hil_restart
-    if hil_restart.VCAN_DEVICE.exists():
-        pytest.skip("vcan0 exists here: the row runs for real (test_a_restarted_swarmlink_node_...)")
-    result = hil_restart.run_swarmlink(FaultContext(out_dir=tmp_path, seed=0))
-    assert not result.injected and not result.passed and "needs vcan0" in result.detail
 
 
 def test_the_vertical_velocity_of_a_joint_includes_the_load_rotation() -> None:

@@ -8,7 +8,7 @@ import pytest
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]  # a decision node run of ~15 s
 
-pytest.importorskip("rclpy", reason="rclpy comes with the ROS environment (scripts/mavts test)")
+from ros_harness import rclpy  # noqa: E402,F401 - where rclpy is missing the module fails, saying why
 
 from mavts_bringup.faults import hil_operator  # noqa: E402
 from mavts_bringup.faults.model import FaultContext  # noqa: E402

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]  # each row is a controller node run of ~10 s
-pytest.importorskip("rclpy", reason="rclpy comes with the ROS environment (scripts/mavts test)")
+from ros_harness import rclpy  # noqa: E402,F401 - where rclpy is missing the module fails, saying why
 
 from mavts_bringup.faults import sim_sensor  # noqa: E402
 from mavts_bringup.faults.model import FaultContext  # noqa: E402

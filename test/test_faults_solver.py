@@ -41,6 +41,7 @@ def test_a_nan_solution_is_named_and_never_adopted() -> None:
     assert np.isfinite(solution.inputs).all() and np.isfinite(controller.plan.states).all()
 
 
+@pytest.mark.slow  # spawns and kills a solver process and times its restart
 def test_a_killed_worker_is_restarted(tmp_path: Path) -> None:
     result = sim_worker.run_worker_killed(FaultContext(out_dir=tmp_path, seed=0))
     assert result.injected and result.detected, result.detail
@@ -69,7 +70,7 @@ def test_worker_restarts_are_bounded() -> None:
 @pytest.mark.slow  # a controller node run that rebuilds its NMPC worker
 def test_the_node_restarts_a_killed_worker(ros_env: dict[str, str], tmp_path: Path,
                                            monkeypatch: pytest.MonkeyPatch) -> None:
-    pytest.importorskip("rclpy", reason="rclpy comes with the ROS environment (scripts/mavts test)")
+    from ros_harness import rclpy  # noqa: F401  - fails with the reason where rclpy is missing
     for key, value in ros_env.items():
         monkeypatch.setenv(key, value)
     result = sim_worker.run_worker_killed_node(FaultContext(out_dir=tmp_path, seed=0))

@@ -46,6 +46,7 @@ def test_vehicle_rows_hold(rows: dict[str, dict], name: str, fraction: float, ex
     assert f"band margin {row['margins']['tilt_band']:+.4f}" in row["detail"]
 
 
+@pytest.mark.slow  # a 25 s flight of paper_6quad
 def test_without_a_failure_nothing_is_reported(tmp_path: Path) -> None:
     run = run_failed_vehicle(FAILED_VEHICLE, 0.0, SEED, fail_at_s=math.inf)
     assert not run.failure and run.detected_vehicle == -1 and run.other_failures == []
@@ -53,6 +54,7 @@ def test_without_a_failure_nothing_is_reported(tmp_path: Path) -> None:
     assert 0.0 < run.max_healthy_shortfall < 0.1
 
 
+@pytest.mark.slow  # the model report of every vehicle loss: ~15 s
 def test_the_docs_guarantee_table_is_the_model_reports() -> None:
     rows = vehicle_loss_report.build("paper_6quad", "all")
     assert vehicle_loss_report.markdown(rows) in DOC.read_text(), \

@@ -14,19 +14,21 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
 import time
 import types
 from pathlib import Path
+from typing import Any
 
 import pytest
 from mavts_bringup.hil_graph import (VIRTUAL, VIRTUAL_CHANNEL, CanChoice, GraphSettings, executables, graph_nodes,
                                      parse_can)
 from mavts_bringup.realtime import CONTROL_PATH_EXECUTABLES, choose_scheduling
 from support.imports import imported_names, is_ros_import
-from support.processes import find_installed, group_alive
+from support.processes import group_alive, installed_executable, wait_for
 from support.project import REPO, TEST_DIR, UNKNOWN_NAMES, assert_refused_before_writing
 
 STANDIN = TEST_DIR / "support" / "hil_standin.py"
@@ -102,15 +104,6 @@ def assert_no_process_left(processes_file: Path) -> None:
     assert not left, f"process groups still alive after the run: {left}"
 
 
-def wait_for(predicate, timeout_s: float, what: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return
-        time.sleep(0.2)
-    raise AssertionError(f"timed out waiting for {what}")
-
-
 # ----------------------------------------------------------------------------- no ROS needed
 @pytest.mark.parametrize("args, message", [
     *UNKNOWN_NAMES,
@@ -125,7 +118,7 @@ def wait_for(predicate, timeout_s: float, what: str) -> None:
     (["--realtime-priority", "fast"], "--realtime-priority"),
 ])
 def test_bad_input_exits_2_before_starting(tmp_path: Path, args: list[str], message: str) -> None:
-    assert_refused_before_writing("mavts_bringup.hil_cli", *args, out=tmp_path / "run", message=message, timeout_s=60)
+    assert_refused_before_writing("mavts_bringup.hil_cli", *args, out=tmp_path / "run", message=message)
 
 
 def test_can_choice_parsing() -> None:
@@ -139,14 +132,17 @@ def test_can_choice_parsing() -> None:
     assert roles[0] == "recorder" and roles[-1] == "operator"
 
 
+def fake_action(kind: str) -> type:
+    """A stand-in launch action (or substitution) that records its kind and arguments."""
+    class Action:
+        def __init__(self, *args, **kwargs):
+            self.kind, self.args, self.kwargs = kind, args, kwargs
+    return Action
+
+
 def fake_launch_modules() -> dict[str, types.ModuleType]:
     """Minimal stand-ins of launch / launch_ros (not installable here) that record what the file builds."""
-    def recorder(kind: str):
-        class Action:
-            def __init__(self, *args, **kwargs):
-                self.kind, self.args, self.kwargs = kind, args, kwargs
-        return Action
-
+    recorder = fake_action
     launch = types.ModuleType("launch")
     launch.LaunchDescription = lambda actions: list(actions)
     actions = types.ModuleType("launch.actions")
@@ -168,10 +164,9 @@ def fake_launch_modules() -> dict[str, types.ModuleType]:
             "launch_ros": launch_ros, "launch_ros.actions": launch_ros_actions}
 
 
-@pytest.mark.parametrize("can", ["virtual", "socketcan:vcan0"])
-def test_launch_file_builds_the_same_graph(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, can: str) -> None:
-    compile(LAUNCH_FILE.read_text(), str(LAUNCH_FILE), "exec")  # py_compile without writing __pycache__
-    for name, module in fake_launch_modules().items():
+def launch_description(monkeypatch: pytest.MonkeyPatch, modules: dict[str, types.ModuleType]) -> tuple[dict, Any]:
+    """The launch file run against ``modules``: (its arguments' defaults, its one OpaqueFunction)."""
+    for name, module in modules.items():
         monkeypatch.setitem(sys.modules, name, module)
     namespace: dict = {"__name__": "hil_launch"}
     exec(compile(LAUNCH_FILE.read_text(), str(LAUNCH_FILE), "exec"), namespace)
@@ -180,21 +175,28 @@ def test_launch_file_builds_the_same_graph(tmp_path: Path, monkeypatch: pytest.M
                  for a in description if a.kind == "DeclareLaunchArgument"}
     opaque = [a for a in description if a.kind == "OpaqueFunction"]
     assert len(opaque) == 1
+    return arguments, opaque[0]
+
+
+@pytest.mark.parametrize("can", ["virtual", "socketcan:vcan0"])
+def test_launch_file_builds_the_same_graph(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, can: str) -> None:
+    compile(LAUNCH_FILE.read_text(), str(LAUNCH_FILE), "exec")  # py_compile without writing __pycache__
+    arguments, opaque = launch_description(monkeypatch, fake_launch_modules())
     context = {**arguments, "can": can, "out": str(tmp_path / "launch_out")}
-    nodes = opaque[0].kwargs["function"](context)
+    nodes = opaque.kwargs["function"](context)
     launched = tuple((n.kwargs["package"], n.kwargs["executable"]) for n in nodes)
     assert launched == executables(parse_can(can))
     assert all(n.kwargs["namespace"] == "/mavts" for n in nodes)
     assert all(n.kwargs["on_exit"].kind == "Shutdown" for n in nodes), "any exit must end the launch"
     assert all(n.kwargs["prefix"] is None for n in nodes), "default: no real-time prefix (chrt needs CAP_SYS_NICE)"
-    realtime = opaque[0].kwargs["function"]({**context, "realtime_priority": "30"})
+    realtime = opaque.kwargs["function"]({**context, "realtime_priority": "30"})
     assert {n.kwargs["executable"]: n.kwargs["prefix"] for n in realtime if n.kwargs["prefix"]} == {
         e: "chrt -f 30" for _, e in executables(parse_can(can)) if e in CONTROL_PATH_EXECUTABLES}
     auto = choose_scheduling(None).priority  # as scripts/mavts hil: 20 where permitted, else none
-    prefixes = {n.kwargs["prefix"] for n in opaque[0].kwargs["function"]({**context, "realtime_priority": "auto"})}
+    prefixes = {n.kwargs["prefix"] for n in opaque.kwargs["function"]({**context, "realtime_priority": "auto"})}
     assert prefixes == ({None, f"chrt -f {auto}"} if auto else {None})
     with pytest.raises(ValueError, match="--realtime-priority"):
-        opaque[0].kwargs["function"]({**context, "realtime_priority": "fast"})
+        opaque.kwargs["function"]({**context, "realtime_priority": "fast"})
     # No ROS or launch import sneaks into the orchestrator.
     hil_cli = REPO / "mavts_bringup" / "mavts_bringup" / "hil_cli.py"
     assert [name for name in imported_names(hil_cli, "mavts_bringup.hil_cli") if is_ros_import(name)] == []
@@ -272,8 +274,8 @@ def test_standin_flight_writes_every_result(ros_env: dict[str, str], tmp_path: P
     # Post-processing a run directory (as after `ros2 launch`) gives the same figures.
     again = out / "again"
     again.mkdir()
-    for name in ("recording.mcap", "can.log"):
-        (again / name).write_bytes((out / name).read_bytes())
+    shutil.copytree(out / "recording", again / "recording")
+    (again / "can.log").write_bytes((out / "can.log").read_bytes())
     subprocess.run([sys.executable, "-m", "mavts_bringup.hil_postprocess", str(again), "--scenario",
                     str(tmp_path / "hop.yaml"), "--seed", "4"], env=env, check=True, capture_output=True, timeout=60)
     post = json.loads((again / "metrics.json").read_text())
@@ -297,10 +299,10 @@ def test_operator_step_timeout_lands_and_fails_the_run(ros_env: dict[str, str], 
     assert_no_process_left(out / "processes.json")
 
 
-def start_and_wait_for_graph(env: dict[str, str], tmp_path: Path, out: Path) -> subprocess.Popen:
+def start_and_wait_for_graph(env: dict[str, str], tmp_path: Path, out: Path, *extra: str) -> subprocess.Popen:
     # A goal far away keeps the operator busy while the test interferes.
     process = subprocess.Popen(hil_command("--scenario", str(hop_scenario(tmp_path, gx=5.0, duration=60.0)),
-                                           "--takeoff-height", "0.5", "--out", str(out), "--no-plots"),
+                                           "--takeoff-height", "0.5", "--out", str(out), "--no-plots", *extra),
                                env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         wait_for(lambda: (out / "processes.json").is_file() and "operator" in (out / "processes.json").read_text(),
@@ -317,16 +319,20 @@ def start_and_wait_for_graph(env: dict[str, str], tmp_path: Path, out: Path) -> 
 @pytest.mark.slow
 def test_a_crashed_node_stops_the_whole_graph(ros_env: dict[str, str], tmp_path: Path) -> None:
     out = tmp_path / "run"
-    process = start_and_wait_for_graph(with_prefix(ros_env, standin_prefix(tmp_path)), tmp_path, out)
+    # --quiet silences the progress, not the reason a run failed
+    process = start_and_wait_for_graph(with_prefix(ros_env, standin_prefix(tmp_path)), tmp_path, out, "--quiet")
     table = json.loads((out / "processes.json").read_text())
     os.kill(table["plant"]["pid"], signal.SIGKILL)
     _, stderr = process.communicate(timeout=60)
     assert process.returncode == 3, stderr
     assert "node 'plant' died" in stderr and "plant.log" in stderr
+    assert "graph up" not in stderr, "--quiet prints no progress"
     assert not (out / "metrics.json").exists(), "a crashed run writes no metrics that could pass for a result"
     assert_no_process_left(out / "processes.json")
+    from mavts_bringup.bag import read_info
     from mcap.reader import make_reader
-    with open(out / "recording.mcap", "rb") as stream:
+    info = read_info(out / "recording")  # the recorder still closes its bag: metadata.yaml written
+    with open(info.files[0], "rb") as stream:
         assert make_reader(stream).get_summary() is not None, "the recorder must still finish its file"
 
 
@@ -353,8 +359,7 @@ def real_flight(ros_env: dict[str, str], tmp_path: Path, can: str) -> tuple[dict
                                 ("mavts_controller", "decision")) + \
             ((("mavts_swarmlink", "swarmlink_hil"),) if can == "virtual" else
              (("mavts_swarmlink", "swarmlink"), ("mavts_swarmlink", "vehicle_bridge"))):
-        if find_installed(ros_env, package, executable) is None:
-            pytest.skip(f"{package}/{executable} is not installed yet (scripts/mavts setup after it lands)")
+        installed_executable(ros_env, package, executable)  # a missing one fails, saying how to install it
     out = tmp_path / "run"
     result = run_hil(["--scenario", str(hop_scenario(tmp_path, gx=0.5, gz=-1.2, duration=20.0)),
                       "--takeoff-height", "1.0", "--step-timeout", "25", "--can", can, "--seed", "1",
@@ -378,7 +383,7 @@ def check_real_flight(metrics: dict, out: Path) -> None:
     assert metrics["mpc"]["solves"] > 10
     # The recording holds the flight itself, not only what the metrics used.
     from mavts_bringup.hil_metrics import read_recording
-    series = read_recording(out / "recording.mcap", metrics["namespace"])
+    series = read_recording(out / "recording", metrics["namespace"])
     assert series.state_t_s.size > 100 and series.setpoint_t_s.size > 100 and series.nominal_t_s.size > 10
     assert_no_process_left(out / "processes.json")
 

@@ -178,3 +178,43 @@ def test_bench_figures_come_from_the_metrics_and_are_judged_against_targets() ->
     assert verdicts == {"setpoint_rate_hz": True, "setpoint_jitter_p99_ms": False, "latency_median_ms": True,
                         "latency_p99_ms": False, "max_node_cpu_percent": True}
     assert not TARGETS["setpoint_rate_hz"][2](99.0)
+
+
+def _with_tubes(series: HilSeries, load_rotation: np.ndarray | None = None,
+                margins: np.ndarray | None = None) -> HilSeries:
+    """``series`` with what the other tubes need: level nominal at rest, tube radii, U_w margins."""
+    k = series.nominal_t_s.size
+    rotation = series.rotation if load_rotation is None else load_rotation
+    return replace(series, rotation=rotation, velocity_m_s=np.zeros_like(series.position_m),
+                   nominal_rotation=[np.repeat(np.eye(3)[None], 8, axis=0)] * k,
+                   nominal_velocity_m_s=[np.zeros((8, 3))] * k, nominal_angular_velocity_rad_s=[np.zeros((8, 3))] * k,
+                   tube_radii=np.tile([0.1, 0.5, 0.4], (k, 1)),
+                   status_wrench_margin=np.tile([5.0, 3.0, 1.0], (series.status_t_s.size, 1))
+                   if margins is None else margins)
+
+
+def test_every_tube_and_the_input_set_from_a_recording() -> None:
+    series = flight_series()
+    m = compute_hil_metrics(_with_tubes(series), None, targets())
+    assert m["max_attitude_tube_excursion_ratio"] == pytest.approx(0.0, abs=1e-6)
+    assert m["max_velocity_tube_excursion_ratio"] == 0.0 and m["max_angular_velocity_tube_excursion_ratio"] == 0.0
+    assert m["wrench_outside_admissible_fraction"] == 0.0
+    assert m["max_wrench_outside_admissible"] == {"force_N": 0.0, "torque_Nm": 0.0}
+    # the load tilted 0.2 rad off a level nominal while airborne: twice the tube's asin(0.1)
+    R = series.rotation.copy()
+    R[400] = exp_so3(np.array([0.2, 0.0, 0.0]))
+    margins = np.tile([5.0, 3.0, 1.0], (series.status_t_s.size, 1))
+    margins[40] = [-3.0, -4.0, -0.5]  # one status sample of 100: u_0,d 5 N outside S5, 0.5 N m outside S7
+    bad = compute_hil_metrics(_with_tubes(series, R, margins), None, targets())
+    assert bad["max_attitude_tube_excursion_ratio"] == pytest.approx(0.2 / np.arcsin(0.1), rel=1e-6)
+    airborne_status = np.sum((series.status_t_s >= T0_S + 1.0) & (series.status_t_s <= T0_S + 9.5))
+    assert bad["wrench_outside_admissible_fraction"] == pytest.approx(1.0 / airborne_status)
+    assert bad["max_wrench_outside_admissible"] == {"force_N": pytest.approx(5.0), "torque_Nm": pytest.approx(0.5)}
+
+
+def test_a_recording_without_the_other_tubes_reports_none() -> None:
+    m = compute_hil_metrics(flight_series(), None, targets())
+    for key in ("max_attitude_tube_excursion_ratio", "max_velocity_tube_excursion_ratio",
+                "max_angular_velocity_tube_excursion_ratio", "wrench_outside_admissible_fraction",
+                "max_wrench_outside_admissible"):
+        assert m[key] is None, key

@@ -85,3 +85,59 @@ def test_markdown_table_rows_and_errors(report, capsys):
     assert "diag(" in table and "[0.82, 0.83]" in table
     with pytest.raises(KeyError, match="tube.nope"):
         model_report.markdown_table(report, ["tube.nope"])
+
+
+def test_worst_case_tube_names_the_failing_condition_and_the_gain_that_fixes_it(report):
+    """5.1.1's bounds (√3 per axis, the vehicles' d_i,t through the joints) and Prop. 1's Δ_R: no tube."""
+    import dataclasses
+
+    from mavts_controller.airframe import build_system_model, load_airframe
+    from mavts_controller.guarantee import tube_case
+    from mavts_controller.wrench_set import admissible_wrench_set
+
+    worst = report["tube_worst_case"]
+    bounds = worst["bounds"]
+    m_i, n, m_t = 1.121, 6, report["m_t_kg"]
+    assert bounds["b_0t_m_s2"] == pytest.approx(np.sqrt(3) * (1.0 + n * m_i / m_t))
+    assert worst["delta_R"] == pytest.approx(report["disturbance"]["delta_R_prop1"])
+    assert set(worst["cases"]) == {"prop1_delta_R", "configured_delta_R"}
+    for case in worst["cases"].values():
+        assert case["feasible"] is False and case["margin"] < 0.0
+        assert case["failing_condition"] in ("beta2", "beta1", "rate_tube")
+    assert worst["feasible"] is False
+    # the k2 it names satisfies every condition: the same bounds then give a tube
+    case = worst["cases"]["configured_delta_R"]
+    af = load_airframe("paper_6quad")
+    model = build_system_model(af)
+    ws = admissible_wrench_set(model, af)
+    assert case["k2"] == af.gains.k2 < case["k2_min_all_conditions"]
+    fixed = dataclasses.replace(af, gains=dataclasses.replace(af.gains, k2=1.01 * case["k2_min_all_conditions"]))
+    ok = tube_case(model, fixed, ws, case["b_0t_m_s2"], case["b_0r_rad_s2"], case["delta_R"])
+    assert ok["feasible"] is True and ok["radii"]["angular_velocity_rad_s"] < af.limits.omega_max_rad_s
+    short = dataclasses.replace(af, gains=dataclasses.replace(af.gains, k2=0.99 * case["k2_min_all_conditions"]))
+    assert tube_case(model, short, ws, case["b_0t_m_s2"], case["b_0r_rad_s2"], case["delta_R"])["feasible"] is False
+
+
+def test_input_tightening_reports_what_the_capped_44_leaves(report):
+    it = report["input_tightening"]
+    ws_h, ws_z, tau = report["F_m_h_N"], report["F_m_z_N"], report["tau_m_Nm"]
+    assert it["complete"] is False and it["exact_empty"] is True
+    assert it["delta_F_N"] == pytest.approx(report["tube"]["force_N"]) and it["delta_F_N"] > it["force_room_N"]
+    assert it["force_room_N"] == pytest.approx(min(ws_h, ws_z)) and it["torque_room_Nm"] == pytest.approx(tau)
+    dF, dtau = report["tightened"]["force_tightening_N"], report["tightened"]["torque_tightening_Nm"]
+    assert it["remaining_fraction_force"] == pytest.approx(((ws_h - dF) / ws_h) ** 2 * (ws_z - dF) / ws_z)
+    assert it["remaining_fraction_torque"] == pytest.approx(((tau - dtau) / tau) ** 3)
+    assert 0.0 < it["remaining_fraction_torque"] < it["remaining_fraction_force"] < 1.0
+    # no k3, k4 gets Δ_F below m_t W: the L1 norm of the force response is at least its DC gain m_t
+    W = report["disturbance"]["translational_W_m_s2"]
+    assert it["delta_F_lower_bound_any_k3_k4_N"] == pytest.approx(report["m_t_kg"] * W)
+    assert it["delta_F_lower_bound_any_k3_k4_N"] <= it["delta_F_N"]
+    assert it["W_max_any_k3_k4_m_s2"] < W and it["W_max_these_gains_m_s2"] < it["W_max_any_k3_k4_m_s2"]
+
+
+def test_a_measured_delta_r_adds_a_worst_case(tmp_path):
+    path = tmp_path / "m.json"
+    assert model_report.main(["--config", "paper_6quad", "--measured-delta-r", "0.25", "--json", str(path)]) == 0
+    case = json.loads(path.read_text())["tube_worst_case"]["cases"]["measured_delta_R"]
+    assert case["delta_R"] == 0.25 and case["feasible"] is False
+    assert model_report.main(["--config", "paper_6quad", "--measured-delta-r", "2.5"]) == 1

@@ -17,17 +17,18 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from types import ModuleType
 
 import pytest
-from support.processes import logged_process
+from support.busy_publisher import BURSTS_REPORTED
+from support.processes import logged_process, wait_for, wait_for_line
 from support.project import TEST_DIR
 
 STOP_TIMEOUT_S = 20.0
+RECORDS_TIMEOUT_S = 30.0
 
 
 @contextmanager
@@ -51,18 +52,24 @@ def stop_with(process: subprocess.Popen, log: Path, stop_signal: int) -> str:
 def test_a_signal_during_a_publishing_callback_exits_0(ros_env: dict[str, str], tmp_path: Path,
                                                        stop_signal: int) -> None:
     with helper_process(ros_env, tmp_path, "busy_publisher.py") as (process, log):
-        time.sleep(0.3)  # several bursts in: the signal lands inside one of them
+        wait_for_line(process, log, f"bursts {BURSTS_REPORTED}")  # several bursts in: the signal lands in one
         output = stop_with(process, log, stop_signal)
     assert process.returncode == 0, output
     assert "Traceback" not in output, output
 
 
-@pytest.mark.parametrize("delay_s", [0.105, 0.213, 0.337])
+def records_written(path: Path) -> int:
+    """Whole records (``begin end`` lines) in the record writer's file so far."""
+    return path.read_text().count(" end\n") if path.exists() else 0
+
+
+@pytest.mark.parametrize("records", [5, 10, 16])
 def test_ctrl_c_lets_the_running_callback_finish_its_record(ros_env: dict[str, str], tmp_path: Path,
-                                                            delay_s: float) -> None:
+                                                            records: int) -> None:
     out = tmp_path / "records.txt"
     with helper_process(ros_env, tmp_path, "record_writer.py", str(out)) as (process, log):
-        time.sleep(delay_s)  # the callback computes ~100 % of the time: the signal lands inside one
+        # the callback computes ~100 % of the time: the signal lands inside one, a different one each case
+        wait_for(lambda: records_written(out) >= records, RECORDS_TIMEOUT_S, f"{records} records", process, log)
         output = stop_with(process, log, signal.SIGINT)
     assert process.returncode == 0, output
     lines = out.read_text().splitlines()
@@ -73,7 +80,8 @@ def test_ctrl_c_lets_the_running_callback_finish_its_record(ros_env: dict[str, s
 def test_a_second_ctrl_c_stops_a_stuck_callback(ros_env: dict[str, str], tmp_path: Path) -> None:
     records = tmp_path / "records.txt"
     with helper_process(ros_env, tmp_path, "record_writer.py", str(records), "--hang") as (process, log):
-        time.sleep(0.2)
+        # the hanging callback has begun its record (``begin`` with no `` end``)
+        wait_for(lambda: records.read_text().endswith("begin"), RECORDS_TIMEOUT_S, "the stuck callback", process, log)
         process.send_signal(signal.SIGINT)
         with pytest.raises(subprocess.TimeoutExpired):
             process.wait(timeout=1.0)  # the first one waits for the callback, which never returns

@@ -5,7 +5,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from ros_harness import node_under_test, spin_until  # first: skips this module where rclpy is missing
+from ros_harness import node_under_test, spin_until  # first: fails this module, saying why, where rclpy is missing
 from mavts_controller.airframe import Airframe, build_system_model
 from mavts_controller.nodes.node_params import CONTROL_QOS
 from mavts_plant import plant_runtime

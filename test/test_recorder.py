@@ -1,15 +1,14 @@
-"""The recorder node: message definitions, raw header stamps, and a recording that survives Ctrl-C."""
+"""The recorder node: message definitions, raw header stamps, and a bag that survives Ctrl-C."""
 from __future__ import annotations
 
 import os
 import sys
-import time
 from pathlib import Path
 
 import pytest
-from ros_harness import client_node, ros_args, spin_until  # first: skips this module where rclpy is missing
-from mavts_bringup.nodes.recorder_node import (DEFINITION_SEPARATOR, header_stamp_ns, message_definition,
-                                               starts_with_header)
+from ros_harness import client_node, ros_args, spin_until  # first: fails this module, saying why, where rclpy is missing
+from mavts_bringup.bag import read_info
+from mavts_bringup.msg_definitions import DEFINITION_SEPARATOR, header_stamp_ns, message_definition, starts_with_header
 from mavts_controller.nodes.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS
 from rclpy.serialization import serialize_message
 from std_msgs.msg import String
@@ -47,8 +46,8 @@ def test_header_stamp_read_from_raw_cdr() -> None:
     assert header_stamp_ns(b"\x00\x01") is None
 
 
-def test_recorder_writes_a_valid_mcap_after_sigint(ros_env: dict[str, str], tmp_path: Path) -> None:
-    out = tmp_path / "rec.mcap"
+def test_recorder_writes_a_valid_bag_after_sigint(ros_env: dict[str, str], tmp_path: Path) -> None:
+    out = tmp_path / "rec"
     log_path = tmp_path / "recorder.log"
     command = [sys.executable, "-m", "mavts_bringup.nodes.recorder_node",
                *ros_args("/t", {"output_path": str(out), "rescan_period_s": "0.2"})]
@@ -64,7 +63,9 @@ def test_recorder_writes_a_valid_mcap_after_sigint(ros_env: dict[str, str], tmp_
                 text = log_path.read_text()
                 return all(f"recording /t/{t} " in text for t in ("load/state", "reference", "decision/events"))
             assert spin_until(ex, subscribed, TIMEOUT_S), log_path.read_text()
-            time.sleep(0.5)  # let the subscriptions match the publishers
+            publishers = (state_pub, ref_pub, event_pub)
+            assert spin_until(ex, lambda: all(p.get_subscription_count() >= 1 for p in publishers), TIMEOUT_S), \
+                "the recorder's subscriptions did not match the test's publishers"
             stamps = []
             for k in range(STATES):
                 message = LoadState()
@@ -81,7 +82,9 @@ def test_recorder_writes_a_valid_mcap_after_sigint(ros_env: dict[str, str], tmp_
 
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
-    with open(out, "rb") as stream:
+    info = read_info(out)  # metadata.yaml written on Ctrl-C, listing the one MCAP file
+    assert [f.name for f in info.files] == ["rec_0.mcap"]
+    with open(info.files[0], "rb") as stream:
         reader = make_reader(stream, decoder_factories=[DecoderFactory()])
         summary = reader.get_summary()
         assert summary is not None and summary.statistics is not None, "no summary: the file was not finished"
@@ -108,3 +111,19 @@ def test_recorder_writes_a_valid_mcap_after_sigint(ros_env: dict[str, str], tmp_
         assert message.log_time > 1.6e18  # receive time: wall clock now, not the fake 1970s stamp
     assert events == [f"event {k}" for k in range(STATES)]  # reliable: all, in order
     assert [r.sequence for r in references] == [7]
+    counted = {t.name: t.message_count for t in info.topics}
+    assert counted["/t/load/state"] == len(states) and counted["/t/decision/events"] == STATES
+    assert counted["/t/reference"] == 1 and info.message_count == sum(counted.values())
+    offered = {t.name: t.offered_qos for t in info.topics}
+    assert offered["/t/reference"][0]["durability"] == "transient_local"
+    assert offered["/t/load/state"][0]["reliability"] == "best_effort"
+    # rosbags opens the directory and decodes every message (checking the recorded type hashes too).
+    from rosbags.highlevel import AnyReader
+    with AnyReader([out]) as reader:
+        decoded = [reader.deserialize(raw, c.msgtype) for c, _t, raw in reader.messages()]
+        assert all(c.digest.startswith("RIHS01_") for c in reader.connections)
+    assert len(decoded) == info.message_count
+    # A second recorder on the same directory refuses it by name instead of overwriting the bag.
+    with logged_process(command, ros_env, tmp_path / "again.log") as process:
+        assert process.wait(timeout=TIMEOUT_S) == 2
+    assert "already exists" in (tmp_path / "again.log").read_text()

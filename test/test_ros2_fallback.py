@@ -22,7 +22,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from support.processes import READY_LINE, STOP_TIMEOUT_S, start_logged, stop_process_group, wait_until_ready
+from support.processes import READY_LINE, STOP_TIMEOUT_S, start_logged, stop_process_group, wait_for, wait_until_ready
 from support.project import REPO, activated_env
 
 FALLBACK_DIR = REPO / "tools" / "ros2_fallback"
@@ -218,23 +218,22 @@ def test_echo_once_prints_the_message_as_ros2cli_yaml(talker: dict[str, str]) ->
     assert re.fullmatch(r"hello fallback \d+\n---\n", field.stdout), field.stdout
 
 
-def test_hz_reports_the_publishing_rate_and_ctrl_c_exits_cleanly(talker: dict[str, str]) -> None:
-    process = subprocess.Popen([*CLI, "topic", "hz", "/fallback_chatter"], env=talker, stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, text=True, start_new_session=True)
+def test_hz_reports_the_publishing_rate_and_ctrl_c_exits_cleanly(talker: dict[str, str], tmp_path: Path) -> None:
+    out_path, err_path = tmp_path / "hz.out", tmp_path / "hz.err"
+    with open(out_path, "w") as out, open(err_path, "w") as err_file:
+        process = subprocess.Popen([*CLI, "topic", "hz", "/fallback_chatter"], env=talker, stdout=out,
+                                   stderr=err_file, text=True, start_new_session=True)
     try:
-        deadline = time.monotonic() + CLI_TIMEOUT_S
-        lines: list[str] = []
-        # Read whole reports: communicate() below bypasses readline()'s buffer.
-        while sum(line.startswith("\tmin:") for line in lines) < HZ_REPORTS_WANTED:
-            assert time.monotonic() < deadline and process.poll() is None, "".join(lines)
-            lines.append(process.stdout.readline())
-        os.killpg(process.pid, signal.SIGINT)  # Ctrl-C, and read what it prints on the way out
-        rest, err = process.communicate(timeout=STOP_TIMEOUT_S)
+        wait_for(lambda: out_path.read_text().count("\tmin:") >= HZ_REPORTS_WANTED, CLI_TIMEOUT_S,
+                 f"{HZ_REPORTS_WANTED} rate reports", process, err_path)
+        os.killpg(process.pid, signal.SIGINT)  # Ctrl-C, and what it prints on the way out
+        process.wait(timeout=STOP_TIMEOUT_S)
     finally:
         stop_process_group(process)
+    err = err_path.read_text()
     assert process.returncode == 0, err
     assert "Traceback" not in err
-    output = "".join(lines) + rest
+    output = out_path.read_text()
     rates = [float(r) for r in re.findall(r"^average rate: (\d+\.\d{3})$", output, re.M)]
     assert HZ_LOW < rates[-1] < HZ_HIGH, output
     stats = re.findall(r"^\tmin: (\d+\.\d{3})s max: (\d+\.\d{3})s std dev: (\d+\.\d{5})s window: (\d+)$",
@@ -273,8 +272,7 @@ def test_echo_without_a_publisher_says_so_and_fails(env: dict[str, str]) -> None
 @pytest.fixture
 def cli() -> Callable[..., tuple[int, str, str]]:
     """The CLI in this process (no DDS involved): ``cli(*argv) -> (status, stdout, stderr)``."""
-    module = pytest.importorskip("mavts_ros2_fallback.cli",
-                                 reason="tools/ros2_fallback not on sys.path (pytest.ini pythonpath)")
+    from mavts_ros2_fallback import cli as module
 
     def call(*argv: str) -> tuple[int, str, str]:
         out, err = io.StringIO(), io.StringIO()
@@ -406,9 +404,7 @@ def test_run_names_what_it_did_not_find(cli: Callable[..., tuple[int, str, str]]
 
 
 def test_rate_statistics_and_yaml_round_trip() -> None:
-    topic_hz = pytest.importorskip("mavts_ros2_fallback.topic_hz",
-                                   reason="tools/ros2_fallback not on sys.path (pytest.ini pythonpath)")
-    msg_yaml = pytest.importorskip("mavts_ros2_fallback.msg_yaml")
+    from mavts_ros2_fallback import msg_yaml, topic_hz
     stats = topic_hz.rate_statistics([0.0, 0.05, 0.10, 0.20])
     assert stats.rate_hz == pytest.approx(15.0)
     assert (stats.min_s, stats.max_s, stats.window) == (pytest.approx(0.05), pytest.approx(0.10), 4)
@@ -439,8 +435,7 @@ def reactivated(env: dict[str, str]) -> dict[str, str]:
 
 
 def test_workspace_message_echo_show_and_executable_lookup(env: dict[str, str], tmp_path: Path) -> None:
-    if not (REPO / "ros2_ws" / "install" / "mavts_msgs").is_dir():
-        pytest.skip("ros2_ws is not built (scripts/mavts setup)")
+    assert (REPO / "ros2_ws" / "install" / "mavts_msgs").is_dir(), "ros2_ws is not built (scripts/mavts setup)"
     ws_env = reactivated(env)
     shown = ros2(ws_env, "interface", "show", "mavts_msgs/msg/LoadState")
     assert shown.returncode == 0, shown.stderr
@@ -468,8 +463,8 @@ def test_workspace_message_echo_show_and_executable_lookup(env: dict[str, str], 
 
 def test_installed_console_script_is_the_fallback(env: dict[str, str]) -> None:
     script = Path(sys.prefix) / "bin" / "ros2"
-    if not script.is_file() or "mavts_ros2_fallback" not in script.read_text(errors="replace"):
-        pytest.skip("the fallback ros2 is not installed in this venv (real ROS 2, or set-up not run)")
+    assert script.is_file() and "mavts_ros2_fallback" in script.read_text(errors="replace"), \
+        f"{script} is not the fallback ros2 (scripts/mavts setup installs it)"
     result = subprocess.run([str(script), "interface", "show", "std_msgs/msg/String"], env=env,
                             capture_output=True, text=True, timeout=CLI_TIMEOUT_S)
     assert result.returncode == 0, result.stderr

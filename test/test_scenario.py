@@ -9,7 +9,7 @@ import yaml
 from mavts_controller.so3 import exp_so3
 from mavts_plant.scenario import SCENARIO_NAMES, load_scenario, scenario_from_dict
 from support.paper import PAPER_GOAL_ROTATION
-from support.project import UNKNOWN_NAMES, assert_refused_before_writing, run_module
+from support.project import UNKNOWN_NAMES, assert_refused_before_writing, call_main, run_module
 
 PAPER_DICT = {
     "name": "t", "duration_s": 20.0,
@@ -93,6 +93,32 @@ def test_missing_key_is_named():
         scenario_from_dict(data)
 
 
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda d: d.setdefault("tolerances", {}).update(positon_m=0.1),
+         r"unknown key 'tolerances.positon_m'; did you mean 'tolerances.position_m'\?"),
+        (lambda d: d.update(durations_s=5.0), r"unknown key 'durations_s'; did you mean 'duration_s'\?"),
+        (lambda d: d.update(wind=1.0), r"unknown key 'wind' \(known: constraints, "),
+        (lambda d: d["obstacles"][0].update(radius=1.0),
+         r"unknown key 'obstacles\[0\].radius'; did you mean 'obstacles\[0\].radius_m'\?"),
+        (lambda d: d["disturbance"].update(load_m_s=1.0),
+         r"unknown key 'disturbance.load_m_s'; did you mean 'disturbance.load_m_s2'\?"),
+    ],
+)
+def test_unknown_keys_are_refused_at_every_level(edit, message):
+    data = copy.deepcopy(PAPER_DICT)
+    edit(data)
+    with pytest.raises(ValueError, match=message):
+        scenario_from_dict(data, "paper.yaml")
+
+
+def test_every_packaged_scenario_key_is_known():
+    """The schema is complete: each packaged file passes it (a key the loader reads but the schema lacks fails)."""
+    for name in SCENARIO_NAMES:
+        load_scenario(name)
+
+
 def test_unknown_name_and_malformed_yaml(tmp_path):
     with pytest.raises(ValueError, match="neither one of"):
         load_scenario("no_such_scenario")
@@ -130,7 +156,7 @@ def test_sim_cli_usage_error_exits_2(tmp_path):
 def test_sim_cli_out_that_is_a_file_exits_2_and_keeps_it(tmp_path):
     out = tmp_path / "not_a_dir"
     out.write_text("keep")
-    proc = run_module("mavts_plant.study.sim_cli", "--scenario", "short", "--controller", "baseline", "--out", str(out))
+    proc = call_main("mavts_plant.study.sim_cli", "--scenario", "short", "--controller", "baseline", "--out", str(out))
     assert proc.returncode == 2, proc.stderr
     assert f"--out {out} exists and is not a directory" in proc.stderr
     assert out.read_text() == "keep"

@@ -110,7 +110,6 @@ def test_disturbed_open_loop_is_not_stable_and_is_seeded(paper_airframe):
 
 
 def test_figures_are_written(paper_airframe, tmp_path):
-    pytest.importorskip("matplotlib")
     from mavts_plant.study.plots import write_figures
     result = _hold_run(paper_airframe, scenario_from_dict(HOVER_STILL))
     paths = write_figures(result, tmp_path)
@@ -122,21 +121,11 @@ def test_figures_are_written(paper_airframe, tmp_path):
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def _core_controller_or_skip(name):
-    import importlib
-    module = {"tube_mpc": "mavts_controller.algorithm", "baseline": "mavts_controller.baseline"}[name]
-    try:
-        importlib.import_module(module)
-    except ImportError as exc:  # pragma: no cover - only while the core is incomplete
-        pytest.skip(f"{name} not available: {exc}")
-
-
 def test_tube_mpc_short_paper_like_run_reaches_the_goal_inside_its_tube(paper_airframe):
     """Closed loop of Algorithm 1 on the full plant (seeded, 8 s): goal reached, constraints and tube held.
 
     At the paper's default actuator time constant T_a = 0.041 s (docs/study_results.md).
     """
-    _core_controller_or_skip("tube_mpc")
     scenario = load_scenario("short")
     settings = SimulationSettings(controller="tube_mpc", seed=1)
     m = compute_metrics(simulate(paper_airframe, scenario, settings, plant_cache=_PLANTS))
@@ -151,7 +140,6 @@ def test_tube_mpc_short_paper_like_run_reaches_the_goal_inside_its_tube(paper_ai
 
 def test_baseline_crosses_the_paper_obstacle(paper_airframe):
     """Section 5.2: the baseline (no constraint handling) flies through the obstacle at p0(0)/2."""
-    _core_controller_or_skip("baseline")
     scenario = scenario_from_dict({**yaml.safe_load((Path(__file__).resolve().parents[1] / "mavts_plant"
                                                      / "mavts_plant" / "scenarios" / "paper.yaml").read_text()),
                                    "duration_s": 6.0})
@@ -193,7 +181,6 @@ def test_tube_mpc_paper_scenario_at_the_paper_actuator_time_constant(paper_airfr
     Goal reached within c1, c2; obstacle kept clear; the COM inside its tube; every
     constraint held (docs/study_results.md).
     """
-    _core_controller_or_skip("tube_mpc")
     m = compute_metrics(simulate(paper_airframe, load_scenario("paper"),
                                  SimulationSettings(controller="tube_mpc", seed=0), plant_cache=_PLANTS))
     assert m["stable"], m
@@ -233,6 +220,5 @@ def test_offline_controller_sees_the_scenario_like_the_hil_node(prototype_airfra
     hil = airframe_with_state_limits(prototype, cons.load_tilt_cos, cons.angular_rate_max_rad_s, cons.joint_cos_min)
     assert (offline.limits, offline.wrench_set, offline.joint_cos_min) == (hil.limits, hil.wrench_set, hil.joint_cos_min)
     assert (offline.wrench_set.hover_tilt_cos_min, offline.wrench_set.hover_tilt_cos_max) == (0.95, 1.0)
-    _core_controller_or_skip("tube_mpc")
     controller = build_controller("tube_mpc", prototype, realised)  # refused before: wrench set for [0.8, 0.85]
     assert controller.airframe.limits.tilt_cos_min == 0.95

@@ -16,13 +16,17 @@ from mavts_swarmlink.protocol import (ATTITUDE_QUANTISATION_BOUND_RAD, BROADCAST
                                       FRAME_SPECS, LOAD_NODE_ID, PAPER_ATTITUDE_TUBE, VALID_NODES, FlightMode, Health,
                                       Kind, NodeMode, StatusFlag, can_id, parse_can_id)
 from mavts_swarmlink.reasons import Reason, RejectedFrame
+from support.scopes import shared_scope
 
 SEED = 5
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope=shared_scope)
 def codec() -> FrameCodec:
-    return default_codec()
+    """A codec built here, not the process-wide one: building it (the DBC compiled to code) is under test too."""
+    built = FrameCodec()
+    assert built is not default_codec()
+    return built
 
 
 def all_messages() -> list[tuple[Kind, int]]:
@@ -177,7 +181,7 @@ def test_bad_setpoint_raises_value_error_naming_the_signal(codec: FrameCodec, se
 
 
 def test_numpy_inputs_are_accepted(codec: FrameCodec) -> None:
-    np = pytest.importorskip("numpy")
+    import numpy as np
     setpoint = Setpoint(np.int64(4), np.array([1.0, 0.0, 0.0, 0.0]), np.array([0.1, 0.2, 0.3]), np.float64(5.0))
     frames = encode_setpoint(codec, setpoint, 0)
     assert [codec.decode(i, d).node for i, d in frames] == [4, 4]

@@ -5,7 +5,7 @@ import io
 from pathlib import Path
 
 import pytest
-from ros_harness import node_under_test, spin_until  # first: skips this module where rclpy is missing
+from ros_harness import node_under_test, spin_until  # first: fails this module, saying why, where rclpy is missing
 from mavts_controller.nodes.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS
 from mavts_swarmlink.tools.decode_cli import decode
 

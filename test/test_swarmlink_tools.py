@@ -172,8 +172,9 @@ def test_bench_writes_its_figures(tmp_path: Path) -> None:
 
 def test_vcan_up_script_reports_missing_vcan() -> None:
     script = REPO / "scripts" / "vcan_up.sh"
-    result = subprocess.run(["bash", str(script), "--check", "vcan_never_there9"], capture_output=True, text=True)
+    result = subprocess.run(["bash", str(script), "--check", "vcan_never_there9"], capture_output=True, text=True,
+                            timeout=60)
     assert result.returncode == 1 and "does not exist" in result.stdout
     if not socketcan_available("vcan0"):
-        result = subprocess.run(["bash", str(script)], capture_output=True, text=True)
+        result = subprocess.run(["bash", str(script)], capture_output=True, text=True, timeout=60)
         assert result.returncode == 1 and ("vcan" in result.stderr)

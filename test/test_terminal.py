@@ -20,6 +20,7 @@ from mavts_controller.tube import compute_tube, tightened_sets
 from mavts_controller.wrench_set import admissible_wrench_set
 
 from mavts_controller import terminal as term
+from support.scopes import shared_scope
 
 SEED = 53
 DT_S = 1e-3
@@ -27,7 +28,7 @@ E3 = np.array([0.0, 0.0, 1.0])
 GOAL_R = exp_so3(-0.6 * np.array([1.0, 1.0, 0.0]) / math.sqrt(2.0))  # the paper's goal attitude (in the band)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope=shared_scope)
 def setup():
     a = load_airframe("paper_6quad")
     m = build_system_model(a)

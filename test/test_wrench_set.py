@@ -10,11 +10,12 @@ from mavts_controller.tube import hover_force_N
 from mavts_controller.wrench_set import (TAU_SAFETY, WrenchSet, admissible_wrench_set, max_torque_radius,
                                          paper_wrench_set, reachable_support)
 from scipy.optimize import minimize
+from support.scopes import shared_scope
 
 SEED = 17
 
 
-@pytest.fixture(scope="module", params=AIRFRAME_NAMES)
+@pytest.fixture(scope=shared_scope, params=AIRFRAME_NAMES)
 def setup(request):
     a = load_airframe(request.param)
     m = build_system_model(a)

@@ -10,6 +10,10 @@ its ``metrics.json``:
 * ``max_node_cpu_percent``: the busiest node's CPU time (utime + stime from
   /proc/<pid>/stat, its whole process group) over its wall time (<= 60).
 
+``--viz`` runs the same flight with the viz node (``hil --viz`` on a free port; its scene goes
+to the recorder as ``viz/scene_markers``, no WebSocket client connected), so the control
+figures with and without the live view can be set side by side.
+
 The figures depend on the machine's load: this machine has 2 cores shared
 with whatever else runs, so run the benchmark alone.
 """
@@ -17,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import socket
 import subprocess
 import sys
 import tempfile
@@ -44,6 +49,13 @@ def figures_from_metrics(metrics: dict[str, Any]) -> dict[str, float | None]:
             "max_node_cpu_percent": metrics["max_node_cpu_percent"]}
 
 
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on now."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return int(probe.getsockname()[1])
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="mavts bench hil", description=__doc__.splitlines()[0].split(": ", 1)[1])
     parser.add_argument("--json", type=Path, metavar="FILE", help="write the figures as JSON")
@@ -55,6 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=None, help="keep the run in DIR (default: a temporary dir)")
     parser.add_argument("--realtime-priority", default="auto", metavar="auto|off|P",
                         help="passed to the HIL run (real-time control path; default auto)")
+    parser.add_argument("--viz", action="store_true", help="fly with the viz node (the live view) running")
     args = parser.parse_args(argv)
 
     with tempfile.TemporaryDirectory(prefix="mavts-bench-hil-") as tmp:
@@ -64,6 +77,8 @@ def main(argv: list[str] | None = None) -> int:
                    "--quiet", "--realtime-priority", args.realtime_priority]
         if args.duration is not None:
             command += ["--duration", str(args.duration)]
+        if args.viz:
+            command += ["--viz", "--viz-port", str(free_port())]
         print(f"bench hil: {' '.join(command[2:])}", flush=True)
         code = subprocess.call(command)
         metrics_path = out / "metrics.json"
@@ -74,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
         metrics = json.loads(metrics_path.read_text())
     figures = figures_from_metrics(metrics)
     print(f"bench hil ({metrics['config']}, {metrics['scenario']}, CAN {metrics['can']}, run exit {code}, "
-          f"seed {metrics['seed']}):")
+          f"seed {metrics['seed']}, viz {'on' if args.viz else 'off'}):")
     for name, value in figures.items():
         unit, target, met = TARGETS[name]
         shown = "n/a" if value is None else f"{value:9.2f}"
@@ -92,7 +107,8 @@ def main(argv: list[str] | None = None) -> int:
         payload = {"figures": {name: {"value": value, "unit": TARGETS[name][0], "target": TARGETS[name][1]}
                                for name, value in figures.items()},
                    "seed": metrics["seed"], "config": metrics["config"], "scenario": metrics["scenario"],
-                   "can": metrics["can"], "run_exit_code": code, "scheduling": metrics.get("scheduling")}
+                   "can": metrics["can"], "run_exit_code": code, "scheduling": metrics.get("scheduling"),
+                   "viz": args.viz}
         args.json.write_text(json.dumps(payload, indent=2) + "\n")
     return 0
 

@@ -1,13 +1,13 @@
 """``scripts/mavts hil``: the whole node graph as a HIL simulation, one process per node.
 
-Starts the graph of :mod:`mavts_bringup.hil_graph` (recorder first, operator
-last), each node in its own process group with its log in ``DIR/logs``;
-the operator node takes off, flies the scenario's goal and lands; then every
+Starts the graph of :mod:`mavts_bringup.hil_graph` (the ``mavts_tcp`` CAN hub, if
+any, and the recorder first, operator last), each node in its own process group
+with its log in ``DIR/logs``; the operator node takes off, flies the scenario's goal and lands; then every
 process gets SIGINT, stragglers SIGKILL. A node that dies early stops the
 run (exit 3, with the tail of its log); Ctrl-C stops it too (exit 130).
 This module never imports rclpy: it only orchestrates subprocesses.
 
-Writes ``DIR/recording.mcap`` (all topics), ``DIR/can.log`` (candump, written
+Writes ``DIR/recording/`` (all topics, a rosbag2 bag: ``metadata.yaml`` + MCAP), ``DIR/can.log`` (candump, written
 by the swarmlink node), PNG plots, and last, atomically, ``DIR/metrics.json``.
 
 Exit status: 0 flown, goal reached, every constraint held; 1 flown but the
@@ -20,6 +20,7 @@ import argparse
 import ctypes
 import functools
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -29,8 +30,9 @@ from pathlib import Path
 from typing import Any
 
 from mavts_bringup.hil_graph import (CAN_LOG_FILE, DEFAULT_CONFIG, DEFAULT_NAMESPACE, DEFAULT_SCENARIO,
-                                     DEFAULT_TAKEOFF_HEIGHT_M, RECORDING_FILE, GraphSettings, NodeSpec, build_settings,
-                                     check_namespace, graph_nodes)
+                                     DEFAULT_TAKEOFF_HEIGHT_M, HUB_READY_LINE, RECORDING_DIR, GraphSettings, NodeSpec,
+                                     build_settings, check_namespace, graph_nodes)
+from mavts_bringup.hil_progress import Progress
 from mavts_bringup.node_processes import child_environment, installed_executable
 from mavts_bringup.realtime import DEFAULT_PRIORITY, Scheduling, choose_scheduling, enter_realtime, parse_priority
 from mavts_plant.study.atomic_files import write_json_atomic
@@ -41,6 +43,8 @@ METRICS_FILE, PROCESSES_FILE = "metrics.json", "processes.json"
 POLL_PERIOD_S = 0.2
 STOP_GRACE_S = 10.0          # SIGINT -> SIGKILL
 RECORDER_READY_TIMEOUT_S = 30.0
+# Started and awaited in graph order before the nodes: the CAN hub (mavts_tcp), then the recorder.
+READY_LINES = {"bus": HUB_READY_LINE, "recorder": "recorder ready"}
 RECORDER_DRAIN_S = 0.5       # let the recorder take the last messages before it stops
 LOG_TAIL_LINES = 25
 # The operator starts once the recorder records these (so the flight is in the recording).
@@ -49,7 +53,6 @@ RECORDED_BEFORE_FLIGHT = ("load/state", "reference", "controller/setpoints", "co
 # Operator step limits besides the flight (the flight limit is --duration).
 GRAPH_TIMEOUT_S = GraphSettings.graph_timeout_s
 RUN_MARGIN_S = 30.0
-NON_TTY_PROGRESS_PERIOD_S = 5.0
 DOMAIN_ID_SPAN = 100
 CLOCK_TICKS_PER_S = os.sysconf("SC_CLK_TCK")
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
@@ -142,7 +145,7 @@ class Graph:
     children: list[Child] = field(default_factory=list)
 
     def start(self, spec: NodeSpec) -> Child:
-        command = resolve_command(spec, self.env) + spec.ros_arguments(self.namespace)
+        command = resolve_command(spec, self.env) + spec.command_arguments(self.namespace)
         log_path = self.logs_dir / f"{spec.name}.log"
         with open(log_path, "w", encoding="utf-8") as log:
             log.write("$ " + " ".join(command) + "\n")
@@ -194,9 +197,10 @@ class Graph:
                 child.exit_code = child.popen.returncode
 
     def stop_all(self) -> None:
-        """Everything but the recorder first, so the recording sees the graph go down; then the recorder."""
+        """The nodes first, so the recording sees the graph go down; then the CAN hub; then the recorder."""
         recorders = [c for c in self.children if c.spec.role == "recorder"]
-        self.stop([c for c in self.children if c.spec.role != "recorder"])
+        self.stop([c for c in self.children if c.spec.role not in ("recorder", "bus")])
+        self.stop([c for c in self.children if c.spec.role == "bus"])
         if recorders and all(c.exit_code is None for c in recorders):
             time.sleep(RECORDER_DRAIN_S)
         self.stop(recorders)
@@ -225,32 +229,6 @@ class Interrupt:
 
     def __call__(self, signum: int, _frame: Any) -> None:
         self.signal = signum
-
-
-class Progress:
-    """One status line: the operator's latest ``status:`` log line (\\r-updated on a terminal)."""
-
-    def __init__(self, enabled: bool) -> None:
-        self.enabled = enabled
-        self.tty = sys.stderr.isatty()
-        self._last_print_s = 0.0
-        self._last = ""
-
-    def show(self, text: str) -> None:
-        if not self.enabled or not text:
-            return
-        if self.tty:
-            sys.stderr.write("\r" + text[:150].ljust(150))
-            sys.stderr.flush()
-        elif text != self._last and time.monotonic() - self._last_print_s >= NON_TTY_PROGRESS_PERIOD_S:
-            sys.stderr.write(text + "\n")
-            self._last_print_s = time.monotonic()
-        self._last = text
-
-    def say(self, text: str) -> None:
-        if self.enabled:
-            sys.stderr.write(("\n" if self.tty and self._last else "") + f"[hil] {text}\n")
-            self._last = ""
 
 
 def operator_status(child: Child) -> str:
@@ -287,14 +265,16 @@ def run_graph(graph: Graph, specs: tuple[NodeSpec, ...], time_limit_s: float, pr
               interrupt: Interrupt, processes_path: Path) -> RunOutcome:
     """Start the graph, supervise it until the operator ends, a node dies, the limit passes or a signal."""
     start = time.monotonic()
-    recorder_spec = [s for s in specs if s.role == "recorder"]
-    for spec in recorder_spec:
-        recorder = graph.start(spec)
-        while not recorder.log_has("recorder ready"):
+    recorder: Child | None = None
+    for spec in [s for s in specs if s.role in READY_LINES]:
+        ready = graph.start(spec)
+        if spec.role == "recorder":
+            recorder = ready
+        while not ready.log_has(READY_LINES[spec.role]):
             if interrupt.signal is not None:
                 return RunOutcome(EXIT_INTERRUPTED, f"interrupted by signal {interrupt.signal}", None)
             if graph.poll() or time.monotonic() - start > RECORDER_READY_TIMEOUT_S:
-                return RunOutcome(EXIT_NODE_CRASHED, f"recorder did not come up:\n{recorder.log_tail()}", None)
+                return RunOutcome(EXIT_NODE_CRASHED, f"{spec.name} did not come up:\n{ready.log_tail()}", None)
             time.sleep(POLL_PERIOD_S)
     for spec in specs:
         if spec.role == "node":
@@ -322,13 +302,28 @@ def run_graph(graph: Graph, specs: tuple[NodeSpec, ...], time_limit_s: float, pr
         if interrupt.signal is not None:
             return RunOutcome(EXIT_INTERRUPTED, f"interrupted by signal {interrupt.signal}", None)
         if time.monotonic() - start > time_limit_s:
-            return RunOutcome(EXIT_TIMEOUT, f"run exceeded its time limit of {time_limit_s:.0f} s", None)
+            where = (f"operator's last status: {operator_status(operator) or '(none)'}" if operator is not None
+                     else "the operator had not started")
+            return RunOutcome(EXIT_TIMEOUT, f"run exceeded its time limit of {time_limit_s:.0f} s; {where}", None)
         if operator is not None:
             progress.show(operator_status(operator))
         else:
             missing = [topic for topic, w in zip(RECORDED_BEFORE_FLIGHT, wanted) if not recorder.log_has(w)]
             progress.show(f"waiting for the graph: no {', '.join(missing)} yet" if missing else "graph up")
         time.sleep(POLL_PERIOD_S)
+
+
+def with_viz(settings: GraphSettings, host: str, port: int) -> GraphSettings:
+    """``settings`` with the viz node; ValueError naming the package, or the port and flag, when it cannot serve."""
+    import dataclasses
+
+    from mavts_plant.study.viz_sink import VizUnavailable, check_port_free, import_foxglove
+    try:
+        import_foxglove()
+        check_port_free(host, port, "--viz-port")
+    except VizUnavailable as error:
+        raise ValueError(str(error)) from error
+    return dataclasses.replace(settings, viz_port=int(port), viz_host=host)
 
 
 # ----------------------------------------------------------------------------- CLI
@@ -340,7 +335,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--scenario", default=DEFAULT_SCENARIO,
                         help=f"scenario name or YAML path (default {DEFAULT_SCENARIO})")
     parser.add_argument("--can", default="virtual",
-                        help="virtual (default) or socketcan:<channel>, e.g. socketcan:vcan0")
+                        help="virtual (default, one process), socketcan:<channel> (e.g. socketcan:vcan0), "
+                             "mavts_tcp[:PORT] (a loopback TCP bus whose hub the run starts; port 29536) or any "
+                             "python-can <interface>:<channel>; udp_multicast is refused")
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="limit for reaching and holding the goal [s] (default: the scenario's duration_s)")
     parser.add_argument("--out", type=Path, default=Path("runs/hil"), metavar="DIR", help="output directory (default runs/hil)")
@@ -355,8 +352,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--realtime-priority", default="auto", metavar="auto|off|P",
                         help="SCHED_FIFO priority of the control path (plant, controller, swarmlink); "
                              f"auto (default): {DEFAULT_PRIORITY} if permitted, else the default scheduler")
+    parser.add_argument("--viz", action="store_true",
+                        help="start the viz node: the run live in Foxglove on ws://127.0.0.1:8765")
+    parser.add_argument("--viz-port", type=int, default=8765, metavar="P", help="with --viz: its port (default 8765)")
+    parser.add_argument("--viz-host", default="127.0.0.1", metavar="H",
+                        help="with --viz: the address it binds (default 127.0.0.1: this machine only)")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-    parser.add_argument("--quiet", action="store_true", help="no progress output")
+    parser.add_argument("--quiet", action="store_true",
+                        help="no progress output (why a run failed is still printed on stderr)")
     return parser
 
 
@@ -371,6 +374,8 @@ def main(argv: list[str] | None = None) -> int:
         if out.exists() and not out.is_dir():
             raise ValueError(f"--out {args.out} exists and is not a directory")
         scheduling = choose_scheduling(parse_priority(args.realtime_priority))
+        if args.viz:
+            settings = with_viz(settings, args.viz_host, args.viz_port)
         if settings.can.interface == "socketcan" and not Path(f"/sys/class/net/{settings.can.channel}").exists():
             raise ValueError(f"--can {args.can}: interface {settings.can.channel} does not exist (create it: "
                              f"sudo ip link add dev {settings.can.channel} type vcan && "
@@ -381,8 +386,9 @@ def main(argv: list[str] | None = None) -> int:
 
     logs = out / "logs"
     logs.mkdir(parents=True, exist_ok=True)
-    for stale in (METRICS_FILE, RECORDING_FILE, CAN_LOG_FILE, PROCESSES_FILE):
+    for stale in (METRICS_FILE, CAN_LOG_FILE, PROCESSES_FILE):
         (out / stale).unlink(missing_ok=True)  # an old result must not survive a new run
+    shutil.rmtree(out / RECORDING_DIR, ignore_errors=True)  # nor an old bag (the recorder never overwrites one)
     domain_id = int(os.environ["ROS_DOMAIN_ID"]) if os.environ.get("ROS_DOMAIN_ID", "").isdigit() else \
         1 + os.getpid() % DOMAIN_ID_SPAN
     specs = graph_nodes(settings)
@@ -399,6 +405,8 @@ def main(argv: list[str] | None = None) -> int:
                  f"namespace {namespace}, "
                  f"ROS_DOMAIN_ID {domain_id}; output in {out}")
     progress.say(f"scheduling: {scheduling.describe()}")
+    if settings.viz_port is not None:
+        progress.say(f"live view: Foxglove -> Open connection -> ws://{settings.viz_host}:{settings.viz_port}")
     interrupt = Interrupt()
     previous = {s: signal.signal(s, interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
     graph = Graph(env=env, logs_dir=logs, namespace=namespace, scheduling=scheduling)
@@ -412,7 +420,10 @@ def main(argv: list[str] | None = None) -> int:
         for s, handler in previous.items():
             signal.signal(s, handler)
     wall_s = time.monotonic() - wall_start
-    progress.say(outcome.reason if outcome.code == EXIT_OK else f"run ended: {outcome.reason}")
+    if outcome.code == EXIT_OK:
+        progress.say(outcome.reason)
+    else:
+        progress.fail(f"run ended: {outcome.reason}")
     if outcome.code not in (EXIT_OK, EXIT_FLIGHT_FAILED):
         return outcome.code
     return write_results(out, outcome, graph, settings, realised, airframe, domain_id, wall_s, namespace,
@@ -427,7 +438,7 @@ def write_results(out: Path, outcome: RunOutcome, graph: Graph, settings: GraphS
 
     can_log = out / CAN_LOG_FILE
     try:
-        series = read_recording(out / RECORDING_FILE, namespace)
+        series = read_recording(out / RECORDING_DIR, namespace)
         trace = read_can_log(can_log) if can_log.is_file() else None
         targets = targets_for(airframe, realised)
         flight = compute_hil_metrics(series, trace, targets)

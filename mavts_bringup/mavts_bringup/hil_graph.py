@@ -7,8 +7,11 @@ orchestrator must not import rclpy, and the launch file must not need our cores.
 
 With the python-can ``virtual`` interface the bus exists inside one process
 only, so the load side (``swarmlink``) and the vehicles' side (``vehicle_bridge``)
-run composed in one executable, ``swarmlink_hil``; on SocketCAN (``vcan0``,
-``can0``) they run as two processes, as on the real system.
+run composed in one executable, ``swarmlink_hil``; on any other interface
+(SocketCAN ``vcan0`` or ``can0``, ``mavts_tcp``, ...) they run as two processes,
+as on the real system. ``mavts_tcp`` (a CAN bus over TCP on the loopback,
+:mod:`mavts_swarmlink.tcp_bus`) needs its hub: the graph then starts
+``mavts_swarmlink/can_hub`` first (role ``bus``) and stops it after the nodes.
 """
 from __future__ import annotations
 
@@ -19,11 +22,15 @@ from typing import Any
 
 DEFAULT_NAMESPACE = "/mavts"
 DEFAULT_TAKEOFF_HEIGHT_M = 2.0
-RECORDING_FILE, CAN_LOG_FILE = "recording.mcap", "can.log"
+RECORDING_DIR, CAN_LOG_FILE = "recording", "can.log"  # the bag directory, the candump log
 DEFAULT_CONFIG = "prototype_3quad"
 DEFAULT_SCENARIO = "hil_demo"
 VIRTUAL = "virtual"
 SOCKETCAN_PREFIX = "socketcan:"
+TCP = "mavts_tcp"
+IN_PROCESS_INTERFACES = frozenset({VIRTUAL, "mavts_faulty"})
+"""python-can interfaces whose buses meet inside one process only: the two ends of the bus are composed."""
+HUB_READY_LINE = "can hub listening"
 # python-can's virtual bus only needs a channel name shared inside the process.
 VIRTUAL_CHANNEL = "mavts_hil"
 _CHANNEL_PATTERN = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,14}$")  # Linux IFNAMSIZ is 16 incl. NUL
@@ -31,18 +38,22 @@ _NAMESPACE_PATTERN = re.compile(r"^(/[A-Za-z][A-Za-z0-9_]*)+$")
 
 @dataclass(frozen=True)
 class CanChoice:
-    """The CAN interface of a run: ``virtual`` or ``socketcan`` with its channel (``vcan0``, ``can0``)."""
+    """The CAN interface of a run: a python-can interface name and its channel (``vcan0``, ``127.0.0.1:29536``)."""
 
     interface: str
     channel: str
 
     @property
     def label(self) -> str:
-        return VIRTUAL if self.interface == VIRTUAL else f"{SOCKETCAN_PREFIX}{self.channel}"
+        return VIRTUAL if self.interface == VIRTUAL else f"{self.interface}:{self.channel}"
 
 
 def parse_can(value: str) -> CanChoice:
-    """``virtual`` or ``socketcan:<channel>``; ValueError naming the value otherwise."""
+    """``--can``: ``virtual``, ``socketcan:<channel>``, ``mavts_tcp[:PORT|:HOST:PORT]`` or any python-can
+    ``<interface>:<channel>``; ValueError naming the value otherwise (``udp_multicast`` is refused)."""
+    from mavts_swarmlink.bus import FORBIDDEN_INTERFACES, BusConfig
+    from mavts_swarmlink.tcp_wire import DEFAULT_HOST, DEFAULT_PORT, parse_address
+
     if value == VIRTUAL:
         return CanChoice(VIRTUAL, VIRTUAL_CHANNEL)
     if value.startswith(SOCKETCAN_PREFIX):
@@ -50,7 +61,19 @@ def parse_can(value: str) -> CanChoice:
         if _CHANNEL_PATTERN.match(channel):
             return CanChoice("socketcan", channel)
         raise ValueError(f"--can {value!r}: channel {channel!r} is not an interface name (e.g. vcan0, can0)")
-    raise ValueError(f"--can {value!r} must be 'virtual' or 'socketcan:<channel>' (e.g. socketcan:vcan0)")
+    interface, _, channel = value.partition(":")
+    try:
+        if interface == TCP:
+            host, port = parse_address(channel or str(DEFAULT_PORT), "channel")
+            return CanChoice(TCP, f"[{host}]:{port}" if ":" in host else f"{host}:{port}")
+        if not channel:
+            raise ValueError(f"must be 'virtual', '{TCP}[:PORT]' or '<interface>:<channel>' "
+                             f"(e.g. socketcan:vcan0, {TCP}:{DEFAULT_PORT} = {DEFAULT_HOST}:{DEFAULT_PORT})")
+        BusConfig(interface=interface, channel=channel)  # names a python-can interface; udp_multicast refused
+    except ValueError as error:
+        hint = f" (for processes on this machine use {TCP})" if interface in FORBIDDEN_INTERFACES else ""
+        raise ValueError(f"--can {value!r}: {error}{hint}") from None
+    return CanChoice(interface, channel)
 
 
 def check_namespace(namespace: str) -> str:
@@ -66,7 +89,8 @@ class NodeSpec:
 
     ``role`` tells the orchestrator how to treat the process: ``node`` (must
     keep running; its exit is a crash), ``recorder`` (stopped last so it sees
-    everything), ``operator`` (the scripted pilot: its exit ends the run).
+    everything), ``operator`` (the scripted pilot: its exit ends the run),
+    ``bus`` (the ``mavts_tcp`` hub: started first, stopped after the nodes).
     """
 
     name: str
@@ -74,6 +98,12 @@ class NodeSpec:
     executable: str
     parameters: dict[str, Any] = field(default_factory=dict)
     role: str = "node"
+    arguments: tuple[str, ...] = ()
+    """Command-line arguments of a process that is no ROS node (role ``bus``: the CAN hub)."""
+
+    def command_arguments(self, namespace: str) -> list[str]:
+        """What follows the executable: ``arguments`` for the hub, :meth:`ros_arguments` for a node."""
+        return list(self.arguments) if self.role == "bus" else self.ros_arguments(namespace)
 
     def ros_arguments(self, namespace: str) -> list[str]:
         """``--ros-args`` of the process: namespace and ``-p name:=value`` per parameter."""
@@ -104,14 +134,14 @@ class GraphSettings:
     scenario: str = DEFAULT_SCENARIO
     can: CanChoice = CanChoice(VIRTUAL, VIRTUAL_CHANNEL)
     seed: int = 0
-    recording_path: str = "recording.mcap"
+    recording_path: str = RECORDING_DIR
     can_log_path: str = "can.log"
     goal_position_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     goal_rotation_vector_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
     vehicle_count: int = 3          # build_settings takes it and T_m from the airframe
     max_thrust_N: float = 32.99     # T_m = 3 m_i g of the paper's vehicle (Table 2)
     vehicle_positions_m: tuple[float, ...] = ()  # joints w_i [m; {F_l}], x y z per vehicle; () = bridge default
-    tilt_cos_band: tuple[float, float] = (0.8, 0.85)
+    tilt_cos_band: tuple[float, float] = (0.8, 0.85)  # the band the controller and the decision are built for
     joint_cos_min: float = 0.7
     angular_rate_max_rad_s: float = 1.0
     obstacles_flat_m: tuple[float, ...] = ()
@@ -123,10 +153,12 @@ class GraphSettings:
     settle_s: float = 2.0
     position_tolerance_m: float = 0.15
     attitude_tolerance_rad: float = 0.1
+    viz_port: int | None = None     # the viz node's WebSocket port (None: no viz node)
+    viz_host: str = "127.0.0.1"
 
 
 def graph_nodes(settings: GraphSettings) -> tuple[NodeSpec, ...]:
-    """The processes of a HIL run, in start order (recorder first, operator last)."""
+    """The processes of a HIL run, in start order (the CAN hub if any, the recorder, ..., operator last)."""
     s = settings
     bus_params = {"can_interface": s.can.interface, "can_channel": s.can.channel, "can_log_path": s.can_log_path,
                   "vehicle_ids": list(range(1, s.vehicle_count + 1)), "max_thrust_n": float(s.max_thrust_N)}
@@ -134,7 +166,7 @@ def graph_nodes(settings: GraphSettings) -> tuple[NodeSpec, ...]:
     # The simulated flight controllers fly their failsafe descent on the vertical velocity at their own joint.
     vehicle_side = {**bus_params, **({"vehicle_positions_m": [float(v) for v in s.vehicle_positions_m]}
                                      if s.vehicle_positions_m else {})}
-    if s.can.interface == VIRTUAL:
+    if s.can.interface in IN_PROCESS_INTERFACES:
         link: tuple[NodeSpec, ...] = (NodeSpec("swarmlink_hil", "mavts_swarmlink", "swarmlink_hil",
                                                {**load_side, **vehicle_side}),)
     else:
@@ -142,6 +174,7 @@ def graph_nodes(settings: GraphSettings) -> tuple[NodeSpec, ...]:
                 NodeSpec("vehicle_bridge", "mavts_swarmlink", "vehicle_bridge", vehicle_side))
     obstacles = list(s.obstacles_flat_m) or [0.0]  # decision's "none" (ROS cannot declare an empty array)
     return (
+        *hub_nodes(s.can),
         NodeSpec("recorder", "mavts_bringup", "recorder", {"output_path": s.recording_path}, role="recorder"),
         NodeSpec("plant", "mavts_plant", "plant", {"airframe": s.config, "scenario": s.scenario, "seed": s.seed}),
         *link,
@@ -160,7 +193,26 @@ def graph_nodes(settings: GraphSettings) -> tuple[NodeSpec, ...]:
             "takeoff_timeout_s": s.step_timeout_s, "landing_timeout_s": s.step_timeout_s,
             "position_tolerance_m": s.position_tolerance_m, "attitude_tolerance_rad": s.attitude_tolerance_rad},
             role="operator"),
-    )
+    ) + viz_nodes(s, obstacles)
+
+
+def viz_nodes(s: GraphSettings, obstacles: list[float]) -> tuple[NodeSpec, ...]:
+    """The viz node when the run is viewed (``--viz``): started before the operator, off the control path."""
+    if s.viz_port is None:
+        return ()
+    return (NodeSpec("viz", "mavts_bringup", "viz", {
+        "airframe": s.config, "tilt_cos_min": s.tilt_cos_band[0], "tilt_cos_max": s.tilt_cos_band[1],
+        "obstacles": [float(v) for v in obstacles], "joint_cos_min": s.joint_cos_min, "host": s.viz_host,
+        "port": int(s.viz_port)}),)
+
+
+def hub_nodes(can: CanChoice) -> tuple[NodeSpec, ...]:
+    """The ``mavts_tcp`` hub of ``can`` (the process the bus is), or nothing for every other interface."""
+    if can.interface != TCP:
+        return ()
+    host, _, port = can.channel.rpartition(":")
+    return (NodeSpec("can_hub", "mavts_swarmlink", "can_hub", role="bus",
+                     arguments=("--host", host.strip("[]"), "--port", port)),)
 
 
 def executables(can: CanChoice) -> tuple[tuple[str, str], ...]:
@@ -200,12 +252,12 @@ def build_settings(config: str, scenario: str, can: str, seed: int, out_dir: str
                       for x in (*c, r))
     settings = GraphSettings(
         config=config, scenario=str(Path(scenario).resolve()) if Path(scenario).is_file() else scenario,
-        can=choice, seed=seed, recording_path=str(out / RECORDING_FILE), can_log_path=str(out / CAN_LOG_FILE),
+        can=choice, seed=seed, recording_path=str(out / RECORDING_DIR), can_log_path=str(out / CAN_LOG_FILE),
         goal_position_m=tuple(realised.goal_position_m.tolist()),
         goal_rotation_vector_rad=tuple(sc.goal_rotation_vector_rad.tolist()),
         vehicle_count=int(airframe.vehicle_positions_m.shape[0]), max_thrust_N=float(airframe.vehicle.max_thrust_N),
         vehicle_positions_m=tuple(float(v) for v in airframe.vehicle_positions_m.ravel().tolist()),
-        tilt_cos_band=sc.constraints.load_tilt_cos, joint_cos_min=sc.constraints.joint_cos_min,
+        tilt_cos_band=sc.constraints.controlled_tilt_cos, joint_cos_min=sc.constraints.joint_cos_min,
         angular_rate_max_rad_s=sc.constraints.angular_rate_max_rad_s, obstacles_flat_m=obstacles,
         takeoff_height_m=takeoff_height_m, flight_timeout_s=duration, step_timeout_s=step_timeout_s,
         raw_frames=raw_frames,

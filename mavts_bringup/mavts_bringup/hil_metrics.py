@@ -1,7 +1,7 @@
-"""Metrics of a HIL run from its recording (MCAP) and its CAN log (candump).
+"""Metrics of a HIL run from its recording (a rosbag2 bag, MCAP storage) and its CAN log (candump).
 
-ROS-free: the MCAP is decoded with mcap-ros2-support's dynamic decoder from
-the schemas in the file, so no message package is imported. The keys follow
+ROS-free: the bag is decoded with mcap-ros2-support's dynamic decoder from
+the schemas in its MCAP (:func:`mavts_bringup.bag.iter_decoded`), so no message package is imported. The keys follow
 the offline simulator's ``metrics.json`` (:mod:`mavts_plant.study.metrics`) where
 they apply; the HIL adds ``link``, ``latency_ms``, ``setpoints`` and the run's
 identity. Definitions (docs/hil.md):
@@ -17,7 +17,11 @@ identity. Definitions (docs/hil.md):
   frame minus the ``load_state_stamp`` of the VehicleSetpointArray it carries
   (the newest one stamped before the TICK frame; ticks whose message the
   recorder missed are left out);
-* ``setpoints``: rate of TICK frames on the bus and jitter = |dt - median dt| (p99).
+* ``setpoints``: rate of TICK frames on the bus and jitter = |dt - median dt| (p99);
+* the tubes and Remark 2's input set as offline (:func:`tube_excursions`): attitude, velocity
+  and rate ratios from ``load/state`` against ``controller/nominal`` (knots interpolated like
+  the position's) and its tube; ``wrench_outside_admissible_*`` from the U_w margins of
+  ``controller/status`` (so over its samples at ``status_rate_hz``, each the latest feedback tick).
 """
 from __future__ import annotations
 
@@ -27,7 +31,10 @@ from pathlib import Path
 from typing import Any, Iterable
 
 import numpy as np
-from mavts_plant.monitors import ConstraintLimits, constraint_margins, obstacle_clearance_m
+from mavts_controller.so3 import exp_so3, log_so3
+from mavts_plant.monitors import ConstraintLimits, constraint_margins, obstacle_clearance_m, wrench_outside
+
+from mavts_bringup.bag import iter_decoded
 
 METRICS_VERSION = 1
 MODE_IDLE, MODE_TAKEOFF, MODE_FLIGHT, MODE_HOLD, MODE_LANDING = 0, 1, 2, 3, 4
@@ -35,6 +42,8 @@ FAILSAFE_BIT = 2  # mavts_msgs/VehicleTelemetry STATUS_FAILSAFE
 TICK_CAN_ID = (2 << 4) | 15  # Swarmlink TICK to the broadcast node (mavts_swarmlink.protocol)
 SETPOINT_KINDS = (3, 4)  # SP_ATT, SP_RATE
 _CANDUMP_LINE = re.compile(r"^\((\d+\.\d+)\)\s+(\S+)\s+([0-9A-Fa-f]+)#([0-9A-Fa-fR]*)")
+WRENCH_MARGINS = ("input_force_horizontal", "input_force_vertical", "input_torque")  # ControllerStatus.margins
+WRENCH_TOLERANCE = 1e-9  # u_0,d counts as outside U_w beyond this [N, N m], as offline
 LINK_COUNTER_PREFIX = "frames_"  # LinkHealth counters by outcome: frames_ok, frames_corrupt, frames_stale, ...
 
 
@@ -94,6 +103,13 @@ class HilSeries:
     link_online: np.ndarray          # vehicles online per message
     link_total: np.ndarray           # vehicles listed per message
     link_last: list[dict[str, Any]]  # counters of the last message, per node
+    # for the tubes other than the position's (None: not in the recording)
+    velocity_m_s: np.ndarray | None = None          # (T, 3) v0 [m/s; {E}]
+    nominal_rotation: list[np.ndarray] | None = None  # per message: (N+1, 3, 3) R_bar0
+    nominal_velocity_m_s: list[np.ndarray] | None = None  # per message: (N+1, 3) v_bar0 [m/s; {E}]
+    nominal_angular_velocity_rad_s: list[np.ndarray] | None = None  # per message: (N+1, 3) [rad/s; {F_l}]
+    tube_radii: np.ndarray | None = None            # (K, 3) per message: L_R, velocity [m/s], rate [rad/s]
+    status_wrench_margin: np.ndarray | None = None  # (S, 3) U_w margins of u_0,d: horizontal, vertical [N], torque
 
     @property
     def t0_s(self) -> float:
@@ -101,19 +117,14 @@ class HilSeries:
 
 
 def read_recording(path: str | Path, namespace: str = "/mavts") -> HilSeries:
-    """Decode the topics the metrics need from a recorder MCAP."""
-    from mcap.reader import make_reader
-    from mcap_ros2.decoder import DecoderFactory
-
+    """Decode the topics the metrics need from the recorder's bag directory ``path``."""
     ns = namespace.rstrip("/")
     wanted = {f"{ns}/{t}": t for t in ("load/state", "reference", "controller/status", "controller/nominal",
                                         "plant/vehicle_states", "vehicles/telemetry", "controller/setpoints",
                                         "swarmlink/link_health")}
     rows: dict[str, list[Any]] = {t: [] for t in wanted.values()}
-    with open(path, "rb") as stream:
-        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
-        for _schema, channel, message, decoded in reader.iter_decoded_messages(topics=list(wanted)):
-            rows[wanted[channel.topic]].append((message.log_time * 1e-9, decoded))
+    for topic, log_ns, _publish_ns, decoded in iter_decoded(path, wanted):
+        rows[wanted[topic]].append((log_ns * 1e-9, decoded))
     return _series(rows)
 
 
@@ -171,6 +182,15 @@ def _series(rows: dict[str, list[Any]]) -> HilSeries:
         link_last=[{"node_id": int(x.node_id), "online": bool(x.online),
                     **{k: int(getattr(x, k)) for k in dir(x) if k.startswith(LINK_COUNTER_PREFIX)}}
                    for x in last_link],
+        velocity_m_s=_array((_vec(m.linear_velocity) for m in states), (3,)),
+        nominal_rotation=[rotations_from_quaternions(_array((_quat(p.orientation) for p in m.poses), (4,)))
+                          for m in nominal],
+        nominal_velocity_m_s=[_array((_vec(v) for v in m.linear_velocities), (3,)) for m in nominal],
+        nominal_angular_velocity_rad_s=[_array((_vec(w) for w in m.angular_velocities), (3,)) for m in nominal],
+        tube_radii=_array(([m.tube.attitude_error, m.tube.velocity_m_s, m.tube.angular_velocity_rad_s]
+                           for m in nominal), (3,)),
+        status_wrench_margin=_array(([{x.name: x.margin for x in m.margins}.get(k, np.nan) for k in WRENCH_MARGINS]
+                                     for m in status), (3,)),
     )
 
 
@@ -269,22 +289,69 @@ def _percentiles(values_ms: np.ndarray) -> dict[str, float | None]:
             "max": float(values_ms.max()), "samples": int(values_ms.size)}
 
 
+def _nominal_at(series: HilSeries, t: float) -> tuple[int, int, int, float] | None:
+    """(message k, knots lo, hi, fraction) of the nominal in force at ``t`` (None: none, or past its horizon)."""
+    k = int(np.searchsorted(series.nominal_t_s, t, side="right")) - 1
+    if k < 0:
+        return None
+    n_knots, dt = series.nominal_position_m[k].shape[0], series.nominal_dt_s[k]
+    j = (t - series.nominal_t_s[k]) / dt if dt > 0 else 0.0
+    if n_knots == 0 or j > n_knots - 1:
+        return None
+    lo = int(np.floor(j))
+    return k, lo, min(lo + 1, n_knots - 1), j - lo
+
+
 def tube_ratios(series: HilSeries, mask: np.ndarray) -> np.ndarray:
     """||p0 - p_bar(t)|| / position tube radius for the state samples in ``mask`` (p_bar interpolated)."""
     out = []
     for t, p in zip(series.state_t_s[mask], series.position_m[mask]):
-        k = int(np.searchsorted(series.nominal_t_s, t, side="right")) - 1
-        if k < 0 or not series.tube_position_m[k] > 0.0:
+        at = _nominal_at(series, float(t))
+        if at is None or not series.tube_position_m[at[0]] > 0.0:
             continue
-        path, dt = series.nominal_position_m[k], series.nominal_dt_s[k]
-        j = (t - series.nominal_t_s[k]) / dt if dt > 0 else 0.0
-        if path.shape[0] == 0 or j > path.shape[0] - 1:
-            continue
-        lo = int(np.floor(j))
-        hi = min(lo + 1, path.shape[0] - 1)
-        nominal = path[lo] + (j - lo) * (path[hi] - path[lo])
+        k, lo, hi, f = at
+        path = series.nominal_position_m[k]
+        nominal = path[lo] + f * (path[hi] - path[lo])
         out.append(np.linalg.norm(p - nominal) / series.tube_position_m[k])
     return np.array(out)
+
+
+def tube_excursions(series: HilSeries, mask: np.ndarray, status_mask: np.ndarray) -> dict[str, Any]:
+    """The keys of ``mavts_plant.study.metrics.tube_excursions`` from a recording (module docstring).
+
+    The nominal between knots: positions and velocities linear, R_bar0 = R_lo exp(f log(R_lo^T R_hi)).
+    """
+    keys = ("max_attitude_tube_excursion_ratio", "max_velocity_tube_excursion_ratio",
+            "max_angular_velocity_tube_excursion_ratio")
+    result: dict[str, Any] = dict.fromkeys(keys + ("wrench_outside_admissible_fraction",
+                                                   "max_wrench_outside_admissible"))
+    if series.nominal_rotation is not None and series.tube_radii is not None and series.velocity_m_s is not None:
+        ratios: list[tuple[float, float, float]] = []
+        for i in np.nonzero(mask)[0]:
+            at = _nominal_at(series, float(series.state_t_s[i]))
+            if at is None or not np.all(series.tube_radii[at[0]] > 0.0):
+                continue
+            k, lo, hi, f = at
+            Rs, vs, ws = series.nominal_rotation[k], series.nominal_velocity_m_s[k], \
+                series.nominal_angular_velocity_rad_s[k]
+            R_bar = Rs[lo] @ exp_so3(f * log_so3(Rs[lo].T @ Rs[hi]))
+            v_bar, w_bar = vs[lo] + f * (vs[hi] - vs[lo]), ws[lo] + f * (ws[hi] - ws[lo])
+            R0 = series.rotation[i]
+            L_R, v_tube, w_tube = series.tube_radii[k]
+            ratios.append((float(_angle_rad(R_bar.T @ R0)) / float(np.arcsin(min(L_R, 1.0))),
+                           float(np.linalg.norm(series.velocity_m_s[i] - v_bar)) / v_tube,
+                           float(np.linalg.norm(series.angular_velocity_rad_s[i] - R0.T @ R_bar @ w_bar)) / w_tube))
+        if ratios:
+            result.update(zip(keys, (float(x) for x in np.max(ratios, axis=0))))
+    if series.status_wrench_margin is not None and status_mask.any():
+        force, torque = wrench_outside(series.status_wrench_margin[status_mask])
+        seen = np.isfinite(force)
+        if seen.any():
+            outside = (force[seen] > WRENCH_TOLERANCE) | (torque[seen] > WRENCH_TOLERANCE)
+            result["wrench_outside_admissible_fraction"] = float(outside.mean())
+            result["max_wrench_outside_admissible"] = {"force_N": float(force[seen].max()),
+                                                       "torque_Nm": float(torque[seen].max())}
+    return result
 
 
 def _angle_rad(R_rel: np.ndarray) -> np.ndarray:
@@ -374,6 +441,7 @@ def compute_hil_metrics(series: HilSeries, trace: CanTrace | None, targets: HilT
         "final_attitude_error_rad": final_att,
         "min_obstacle_clearance_m": clearance,
         "max_tube_excursion_ratio": float(ratios.max()) if ratios.size else None,
+        **tube_excursions(series, airborne, (series.status_t_s >= air_lo) & (series.status_t_s <= air_hi)),
         "position_overshoot_m": overshoot,
         "constraints": constraints,
         "constraints_fulfilled": bool(constraints) and not any(c["violated"] for c in constraints.values())

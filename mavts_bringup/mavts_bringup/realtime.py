@@ -18,8 +18,9 @@ from dataclasses import dataclass
 
 DEFAULT_PRIORITY = 20
 """SCHED_FIFO priority of the control path with ``auto`` (1..99; kernel threads use 50)."""
-CONTROL_PATH_EXECUTABLES = frozenset({"plant", "controller", "swarmlink_hil", "swarmlink", "vehicle_bridge"})
-"""Executables on the path from a load-state sample to its setpoint frame."""
+CONTROL_PATH_EXECUTABLES = frozenset({"plant", "controller", "swarmlink_hil", "swarmlink", "vehicle_bridge",
+                                      "can_hub"})
+"""Executables on the path from a load-state sample to its setpoint frame (``can_hub``: the mavts_tcp bus)."""
 
 
 @dataclass(frozen=True)

@@ -26,6 +26,7 @@ from typing import Any, Mapping
 import numpy as np
 from numpy.typing import NDArray
 
+from mavts_controller.config_keys import check_known_keys
 from mavts_controller.so3 import hat
 from mavts_controller.state import frozen_array
 
@@ -313,17 +314,21 @@ class Airframe:
         return int(self.vehicle_positions_m.shape[0])
 
 
+TOP_LEVEL_KEYS = ("name", "gravity_m_s2", "vehicle", "vehicle_positions_m", "load", "joint_cos_min", "limits",
+                  "wrench_set", "tightening", "gains", "attitude_gains", "disturbance_bounds", "mpc")
+"""The keys an airframe file may have at its top level (each section is checked against its dataclass)."""
+
+
 def _section(data: Mapping[str, Any], key: str, source: str) -> Mapping[str, Any]:
     if key not in data or not isinstance(data[key], Mapping):
         raise ValueError(f"{source}: missing section '{key}'")
     return data[key]
 
 
-def _build(cls: type, data: Mapping[str, Any], prefix: str, **extra: Any) -> Any:
+def _build(cls: type, data: Mapping[str, Any], source: str, section: str, **extra: Any) -> Any:
     names = set(cls.__dataclass_fields__)
-    unknown = set(data) - names - set(extra)
-    if unknown:
-        raise ValueError(f"{prefix}: unknown keys {sorted(unknown)}")
+    check_known_keys(data, names | set(extra), source, section)
+    prefix = f"{source}: {section}"
     kwargs = {k: data[k] for k in names if k in data}
     kwargs.update(extra)
     try:
@@ -340,6 +345,7 @@ def airframe_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Airfr
     ValueError
         Missing section, unknown key or a value out of its bound (named).
     """
+    check_known_keys(data, TOP_LEVEL_KEYS, source)
     g = float(data.get("gravity_m_s2", 9.81))
     veh = dict(_section(data, "vehicle", source))
     diag = veh.pop("inertia_diag_kg_m2", None)
@@ -348,8 +354,8 @@ def airframe_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Airfr
     ratio = float(veh.get("thrust_weight_ratio", 0.0))
     mass = _positive("vehicle.mass_kg", veh.get("mass_kg", 0.0))
     veh.setdefault("max_thrust_N", ratio * mass * g)
-    vehicle = _build(VehicleParams, veh, f"{source}: vehicle")
-    load = _build(LoadParams, _section(data, "load", source), f"{source}: load")
+    vehicle = _build(VehicleParams, veh, source, "vehicle")
+    load = _build(LoadParams, _section(data, "load", source), source, "load")
     mpc_data = dict(_section(data, "mpc", source))
     return Airframe(
         name=str(data.get("name", source)),
@@ -357,15 +363,15 @@ def airframe_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Airfr
         vehicle=vehicle,
         load=load,
         joint_cos_min=float(data.get("joint_cos_min", float("nan"))),
-        limits=_build(Limits, _section(data, "limits", source), f"{source}: limits"),
-        wrench_set=_build(WrenchSetDesign, _section(data, "wrench_set", source), f"{source}: wrench_set"),
-        tightening=_build(TighteningPolicy, _section(data, "tightening", source), f"{source}: tightening"),
-        gains=_build(Gains, _section(data, "gains", source), f"{source}: gains"),
-        attitude_gains=_build(AttitudeGains, _section(data, "attitude_gains", source), f"{source}: attitude_gains"),
+        limits=_build(Limits, _section(data, "limits", source), source, "limits"),
+        wrench_set=_build(WrenchSetDesign, _section(data, "wrench_set", source), source, "wrench_set"),
+        tightening=_build(TighteningPolicy, _section(data, "tightening", source), source, "tightening"),
+        gains=_build(Gains, _section(data, "gains", source), source, "gains"),
+        attitude_gains=_build(AttitudeGains, _section(data, "attitude_gains", source), source, "attitude_gains"),
         disturbance_bounds=_build(
-            DisturbanceBounds, _section(data, "disturbance_bounds", source), f"{source}: disturbance_bounds"
+            DisturbanceBounds, _section(data, "disturbance_bounds", source), source, "disturbance_bounds"
         ),
-        mpc=_build(MpcSettings, mpc_data, f"{source}: mpc"),
+        mpc=_build(MpcSettings, mpc_data, source, "mpc"),
         gravity_m_s2=g,
     )
 

@@ -88,12 +88,24 @@ def compiled_function(function: ca.Function) -> tuple[ca.Function, bool]:
             c_file.write_text(source)
             tmp_lib = Path(tmp) / library.name
             cmd = [COMPILER, *COMPILER_FLAGS, str(c_file), "-o", str(tmp_lib), "-lm"]
-            result = subprocess.run(cmd, capture_output=True, text=True,
-                                    timeout=COMPILE_TIMEOUT_S, check=False)
+            result = subprocess.run(cmd, capture_output=True, text=True, timeout=COMPILE_TIMEOUT_S, check=False,
+                                    preexec_fn=None if os.sched_getscheduler(0) == os.SCHED_OTHER
+                                    else _compile_at_normal_priority)
             if result.returncode != 0:
                 raise RuntimeError(f"compiling {function.name()} failed: {result.stderr[-2000:]}")
             os.replace(tmp_lib, library)
     return ca.external(function.name(), str(library)), was_cached
+
+
+def _compile_at_normal_priority() -> None:
+    """In the compiler's child: SCHED_OTHER, as any build job.
+
+    A node on the control path runs under SCHED_FIFO, and a child inherits it: a
+    compile of many seconds at real-time priority takes whole cores from every
+    normal-priority process (the recorder, the operator, the other nodes' start-up)
+    for as long as it runs.
+    """
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
 
 
 class BufferedCall:

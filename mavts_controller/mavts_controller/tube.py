@@ -53,6 +53,24 @@ REPEATED_ROOT_TOL = 1e-6
 L1_SAFETY = 1.0 + 1e-5
 
 
+class Prop2ConditionError(ValueError):
+    """A gain condition of Proposition 2 fails: which, its value, its bound and what would satisfy it.
+
+    Attributes
+    ----------
+    condition : ``beta2``, ``beta1`` or ``rate_tube``.
+    value, bound : the condition is ``value > bound`` (beta2, beta1) or ``value < bound`` (rate tube).
+    margin : how far the condition is from holding, in the value's unit (negative: fails by that much).
+    needed : the smallest gain (``k1_min``, ``k2_min``) or largest rotational disturbance
+        (``b_r_max_rad_s2``) that would satisfy it, the other gains and bounds unchanged.
+    """
+
+    def __init__(self, message: str, condition: str, value: float, bound: float, margin: float,
+                 needed: dict[str, float]) -> None:
+        super().__init__(message)
+        self.condition, self.value, self.bound, self.margin, self.needed = condition, value, bound, margin, needed
+
+
 @dataclass(frozen=True)
 class DisturbanceBudget:
     """(27)-(31) with consistent units."""
@@ -181,8 +199,8 @@ def tube_analysis(model: SystemModel, airframe: Airframe, wrench_set: WrenchSet)
 
     Raises
     ------
-    ValueError
-        Naming the violated condition (beta2 > 0, beta1 > 0 i.e. L_R < 1,
+    Prop2ConditionError
+        (a ValueError) naming the violated condition (beta2 > 0, beta1 > 0 i.e. L_R < 1,
         2 E_w < omega_max), its value and bound.
     """
     g = airframe.gains
@@ -196,26 +214,28 @@ def tube_analysis(model: SystemModel, airframe: Airframe, wrench_set: WrenchSet)
 
     beta2 = g.k2 / lam_max - L1
     if beta2 <= 0.0:
-        raise ValueError(
+        raise Prop2ConditionError(
             f"Prop. 2 condition beta2 = k2/lambda_max(M_t) - L1 = {beta2:.6g} must be > 0 "
-            f"(k2={g.k2}, lambda_max={lam_max:.4g}, L1={L1:.4g})"
-        )
+            f"(k2={g.k2}, lambda_max={lam_max:.4g}, L1={L1:.4g})",
+            "beta2", beta2, 0.0, beta2, {"k2_min": lam_max * L1})
     e_w = b_r / beta2
     beta1 = g.k1 - e_w
     if beta1 <= 0.0:
-        raise ValueError(
+        raise Prop2ConditionError(
             f"Prop. 2 condition beta1 = k1 - E_w = {beta1:.6g} must be > 0, i.e. L_R = E_w/k1 < 1 "
-            f"(k1={g.k1}, E_w={e_w:.4g} rad/s)"
-        )
+            f"(k1={g.k1}, E_w={e_w:.4g} rad/s)",
+            "beta1", beta1, 0.0, beta1, {"k1_min": e_w})
     L_R = e_w / g.k1
     theta_max = math.asin(L_R)
     c = 1.0 - math.cos(theta_max)
     x_max = g.k1 * L_R + e_w
     if x_max >= omega_m:
-        raise ValueError(
+        # x_max = 2 E_w = 2 b_r / beta2 < omega_m  <=>  k2 > lambda_max (2 b_r / omega_m + L1)
+        raise Prop2ConditionError(
             f"Prop. 2: rate tube k1 L_R + E_w = {x_max:.4g} rad/s must be < omega_max = {omega_m} rad/s "
-            "(otherwise the tightened rate set is empty); raise k2"
-        )
+            "(otherwise the tightened rate set is empty); raise k2",
+            "rate_tube", x_max, omega_m, omega_m - x_max,
+            {"k2_min": lam_max * (2.0 * b_r / omega_m + L1), "b_r_max_rad_s2": beta2 * omega_m / 2.0})
     s = 2.0 * math.sin(theta_max / 2.0)
     M_norm = float(np.linalg.norm(M, 2))
     a_max = float(np.linalg.norm(model.M_t_inv, 2)) * (wrench_set.tau_m_Nm + L3 * omega_m / 2.0)

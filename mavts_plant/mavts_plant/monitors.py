@@ -85,3 +85,18 @@ class ConstraintMonitor:
                                     np.asarray(omega0_rad_s)[None], np.asarray(thrust_cmd_N)[None],
                                     np.asarray(thrust_actual_N)[None])
         return {k: float(v[0]) for k, v in series.items()}
+
+
+def wrench_outside(margins: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distances of u_0,d from U_w = S5 x S7 given its margins (T, 3) (horizontal, vertical [N], torque [N m]).
+
+    S5 is a cylinder: outside it by ``-m_h`` radially and ``-m_z`` axially, the distance is
+    ``hypot(max(0, -m_h), max(0, -m_z))`` [N]; S7 is a ball: ``max(0, -m_tau)`` [N m]. Rows with
+    a NaN margin (no tube-MPC diagnostics) give NaN.
+    """
+    margins = np.asarray(margins, dtype=float).reshape(-1, 3)
+    out = np.maximum(-margins, 0.0)
+    force, torque = np.hypot(out[:, 0], out[:, 1]), out[:, 2].copy()
+    missing = ~np.all(np.isfinite(margins), axis=1)
+    force[missing], torque[missing] = np.nan, np.nan
+    return force, torque

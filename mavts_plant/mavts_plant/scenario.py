@@ -19,6 +19,8 @@ from typing import Any, Mapping
 import numpy as np
 import yaml
 
+from mavts_controller.config_keys import check_schema
+
 from mavts_plant.disturbance import DEFAULT_REDRAW_PERIOD_S, DisturbanceBounds
 
 
@@ -38,6 +40,18 @@ DEFAULT_ATTITUDE_TOLERANCE_RAD = 0.1
 # Window over which the final errors are taken (max over the last 2 s).
 DEFAULT_SETTLE_WINDOW_S = 2.0
 E3 = np.array([0.0, 0.0, 1.0])
+_POSE = {"position_m": None, "rotation_vector_rad": None}
+SCENARIO_SCHEMA = {
+    "name": None, "duration_s": None, "initial": _POSE, "goal": _POSE,
+    "obstacles": [{"center_m": None, "radius_m": None}],
+    "constraints": {"load_tilt_cos": None, "controller_tilt_cos": None, "joint_cos_min": None,
+                    "angular_rate_max_rad_s": None},
+    "disturbance": {"vehicle_rad_s2": None, "load_m_s2": None, "load_rad_s2": None, "vehicle_m_s2": None,
+                    "redraw_period_s": None},
+    "randomize": {"position_m": None, "yaw_rad": None},
+    "tolerances": {"position_m": None, "attitude_rad": None, "settle_window_s": None},
+}
+"""Every key a scenario file may have, level by level (config_keys.check_schema refuses any other)."""
 
 
 def _exp_so3(rotvec: np.ndarray) -> np.ndarray:
@@ -85,11 +99,23 @@ class Obstacle:
 
 @dataclass(frozen=True)
 class ScenarioConstraints:
-    """State constraints: tilt band lo <= e3^T R0 e3 <= hi, joint cos >= L_c, ||omega0|| <= max."""
+    """State constraints: tilt band lo <= e3^T R0 e3 <= hi, joint cos >= L_c, ||omega0|| <= max.
+
+    ``controller_tilt_cos`` is the band the controller is built for (its state band, and the
+    hover band its wrench set must hold), inside ``load_tilt_cos``, which the monitors check;
+    ``None``: the same band. A narrower one is for a band whose edge the vehicles cannot hold
+    the load at (``paper_fig7``: docs/scenarios.md).
+    """
 
     load_tilt_cos: tuple[float, float]
     joint_cos_min: float
     angular_rate_max_rad_s: float
+    controller_tilt_cos: tuple[float, float] | None = None
+
+    @property
+    def controlled_tilt_cos(self) -> tuple[float, float]:
+        """The band the controller is built for (``controller_tilt_cos`` or ``load_tilt_cos``)."""
+        return self.load_tilt_cos if self.controller_tilt_cos is None else self.controller_tilt_cos
 
 
 @dataclass(frozen=True)
@@ -166,6 +192,7 @@ class RealisedScenario:
 def scenario_from_dict(data: Any, source: str = "<dict>") -> Scenario:
     """Validate a parsed scenario mapping; ValueError names the first bad field."""
     data = _mapping(data, f"{source}: top level")
+    check_schema(data, SCENARIO_SCHEMA, f"scenario {source}")
     missing = [k for k in REQUIRED_KEYS if k not in data]
     if missing:
         raise ValueError(f"{source}: missing keys {missing} (required: {list(REQUIRED_KEYS)})")
@@ -194,8 +221,16 @@ def scenario_from_dict(data: Any, source: str = "<dict>") -> Scenario:
     hi = _number(band[1], "constraints.load_tilt_cos[1]", lo=0.0, hi=1.0)
     if lo > hi:
         raise ValueError(f"constraints.load_tilt_cos = [{lo}, {hi}]: lo must be <= hi")
+    controller_band = None
+    if cons.get("controller_tilt_cos") is not None:
+        band = cons["controller_tilt_cos"]
+        if not isinstance(band, (list, tuple)) or len(band) != 2:
+            raise ValueError(f"constraints.controller_tilt_cos = {band!r} must be [lo, hi]")
+        c_lo = _number(band[0], "constraints.controller_tilt_cos[0]", lo=lo, hi=hi)
+        c_hi = _number(band[1], "constraints.controller_tilt_cos[1]", lo=c_lo, hi=hi)
+        controller_band = (c_lo, c_hi)
     constraints = ScenarioConstraints(
-        load_tilt_cos=(lo, hi),
+        load_tilt_cos=(lo, hi), controller_tilt_cos=controller_band,
         joint_cos_min=_number(cons.get("joint_cos_min"), "constraints.joint_cos_min", lo=0.0, hi=1.0, lo_open=True),
         angular_rate_max_rad_s=_number(cons.get("angular_rate_max_rad_s"), "constraints.angular_rate_max_rad_s",
                                        lo=0.0, lo_open=True))

@@ -74,10 +74,15 @@ def socketcan_available(channel: str = "vcan0") -> bool:
     return (SYSFS_NET / channel).exists()
 
 
+APPENDABLE_LOG_SUFFIXES = frozenset({".log", ".csv", ".blf"})
+"""python-can writers that can append; an ``.asc`` log is rewritten when it is opened again."""
+
+
 class LoggedBus:
     """A bus proxy that writes every sent and received frame with a python-can writer.
 
-    Every logged frame carries ``channel`` (the configured channel name):
+    A log that exists is appended to (candump ``.log``, ``.csv``, ``.blf``), so a node restarted during a run
+    adds to the run's capture instead of erasing what it logged before. Every logged frame carries ``channel`` (the configured channel name):
     frames we send have none of their own, and python-can's candump writer
     would label them with its default, ``vcan0``, whatever the bus.
     """
@@ -85,7 +90,8 @@ class LoggedBus:
     def __init__(self, bus: can.BusABC, log_path: str | Path, channel: str) -> None:
         self.bus = bus
         self.channel = channel
-        self.writer = can.Logger(str(log_path))
+        appendable = Path(log_path).suffix.lower() in APPENDABLE_LOG_SUFFIXES
+        self.writer = can.Logger(str(log_path), **({"append": True} if appendable else {}))
         self.channel_info = getattr(bus, "channel_info", "")
 
     def send(self, message: can.Message, timeout: float | None = None) -> None:

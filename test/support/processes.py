@@ -9,32 +9,49 @@ import os
 import signal
 import subprocess
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
-from mavts_bringup.node_processes import find_executable, stop_group
+from mavts_bringup import node_processes
+from mavts_bringup.node_processes import stop_group
 
 READY_LINE = "ready"
 """What a helper process prints (a line of its own) once it is up: busy_publisher, record_writer, the talkers."""
 READY_TIMEOUT_S = 30.0
 STOP_TIMEOUT_S = 10.0
 LOG_TAIL_CHARS = 3000
-
-
-def find_installed(env: Mapping[str, str], package: str, executable: str) -> Path | None:
-    """``lib/<package>/<executable>`` in the first AMENT_PREFIX_PATH prefix that has it, as ``ros2 run`` finds it."""
-    return find_executable(env, package, executable)
+POLL_S = 0.05
 
 
 def installed_executable(env: Mapping[str, str], package: str, executable: str) -> str:
-    """Like :func:`find_installed`, but a missing executable fails the test, saying how to install it."""
-    found = find_installed(env, package, executable)
-    if found is None:
-        raise AssertionError(f"{package}/{executable} is not installed under AMENT_PREFIX_PATH "
-                             "(run scripts/mavts setup)")
-    return str(found)
+    """The product's :func:`~mavts_bringup.node_processes.installed_executable`; a missing one fails the test."""
+    try:
+        return node_processes.installed_executable(env, package, executable)
+    except FileNotFoundError as missing:
+        raise AssertionError(str(missing)) from None
+
+
+def wait_for(predicate: Callable[[], object], timeout_s: float, what: str,
+             process: subprocess.Popen | None = None, log_path: Path | None = None) -> None:
+    """Return once ``predicate()`` is true; fail the test after ``timeout_s`` or when ``process`` exits first.
+
+    ``what`` names the awaited condition in the failure, followed by the tail of ``log_path``.
+    """
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        exited = process is not None and process.poll() is not None
+        if exited or time.monotonic() > deadline:
+            reason = f"exited with {process.returncode}" if exited else f"not within {timeout_s} s"
+            tail = f":\n{log_tail(log_path)}" if log_path is not None else ""
+            pytest.fail(f"waiting for {what}: {reason}{tail}")
+        time.sleep(POLL_S)
+
+
+def log_lines(path: Path) -> list[str]:
+    """The lines of a log file so far (empty when it does not exist yet)."""
+    return path.read_text(errors="replace").splitlines() if path.exists() else []
 
 
 def log_tail(path: Path, chars: int = LOG_TAIL_CHARS) -> str:
@@ -69,14 +86,15 @@ def start_logged(command: Sequence[str], env: Mapping[str, str], log_path: Path)
                                 start_new_session=True)
 
 
+def wait_for_line(process: subprocess.Popen, log_path: Path, line: str, timeout_s: float = READY_TIMEOUT_S) -> None:
+    """Return once the process printed ``line`` (a line of its own); fail the test if it exits or times out."""
+    wait_for(lambda: line in log_lines(log_path), timeout_s, f"{process.args[:2]} to print {line!r}",
+             process, log_path)
+
+
 def wait_until_ready(process: subprocess.Popen, log_path: Path, timeout_s: float = READY_TIMEOUT_S) -> None:
-    """Return once the process printed :data:`READY_LINE`; stop it and fail the test if it exits or times out."""
-    deadline = time.monotonic() + timeout_s
-    while READY_LINE not in log_path.read_text(errors="replace").splitlines():
-        if process.poll() is not None or time.monotonic() > deadline:
-            stop_process_group(process)
-            pytest.fail(f"{process.args[:2]} did not get ready (exit {process.returncode}):\n{log_tail(log_path)}")
-        time.sleep(0.05)
+    """Return once the process printed :data:`READY_LINE`; fail the test if it exits or times out."""
+    wait_for_line(process, log_path, READY_LINE, timeout_s)
 
 
 @contextmanager

@@ -1,6 +1,9 @@
 """Where the project's sources are, and the environments a child process needs to import them."""
 from __future__ import annotations
 
+import contextlib
+import importlib
+import io
 import os
 import subprocess
 import sys
@@ -41,10 +44,28 @@ UNKNOWN_NAMES = [(["--config", "no_such_airframe"], "no_such_airframe"),
 """(arguments, what stderr must name) for the airframe and scenario options every run command takes."""
 
 
-def assert_refused_before_writing(module: str, *args: str, out: Path, message: str,
-                                  timeout_s: float = CHILD_TIMEOUT_S) -> None:
-    """``python -m module args --out out`` exits 2 naming ``message`` on stderr, and nothing exists at ``out``."""
-    result = run_module(module, *args, "--out", str(out), timeout_s=timeout_s)
+def call_main(module: str, *args: str) -> subprocess.CompletedProcess[str]:
+    """``module.main(args)`` in this process, its exit status and output captured as :func:`run_module` does.
+
+    For the checks of bad input, which end before a command starts anything: a child process would
+    spend seconds importing what this one has imported already. ``argparse``'s exit is caught.
+    """
+    main = importlib.import_module(module).main
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            status = main(list(args))
+        except SystemExit as stop:
+            status = stop.code if isinstance(stop.code, int) else 1
+    return subprocess.CompletedProcess([module, *args], status, out.getvalue(), err.getvalue())
+
+
+def assert_refused_before_writing(module: str, *args: str, out: Path, message: str) -> None:
+    """``module.main(args --out out)`` returns 2 naming ``message`` on stderr, and nothing exists at ``out``.
+
+    In this process (:func:`call_main`); that ``python -m module`` runs ``main`` is each command's own test.
+    """
+    result = call_main(module, *args, "--out", str(out))
     assert result.returncode == 2, result.stderr
     assert message in result.stderr, result.stderr
     assert not out.exists(), "nothing may be written (or started) on bad input"

@@ -3,8 +3,8 @@
 Usage: record_writer.py OUT_FILE [--hang]
 
 Run through ``run_nodes`` like every MAVTS executable. Each timer callback
-writes ``begin``, computes in Python for about 20 ms, then writes ``end``: a
-record is whole only if nothing interrupts the callback in between, the way
+writes ``begin`` (flushed, so a test sees a callback under way), computes
+in Python for about 20 ms, then writes ``end``: a record is whole only if nothing interrupts the callback in between, the way
 the recorder's MCAP chunks are. ``destroy_node`` writes ``closed``. With
 ``--hang`` the first callback after ``ready`` never returns (a stuck node).
 Prints ``ready`` once the first record is written.
@@ -30,6 +30,7 @@ class RecordWriter(Node):
 
     def write_record(self) -> None:
         self.file.write("begin")
+        self.file.flush()
         deadline = time.monotonic() + RECORD_COMPUTE_S
         while time.monotonic() < deadline or (self.hang and self.records > 0):
             sum(k * k for k in range(200))  # Python bytecode: where a KeyboardInterrupt would land

@@ -30,7 +30,9 @@ CASES: tuple[FaultCase, ...] = (
                   "on swarmlink/link_health",
         reaction="the vehicles' failsafe (level, hover share, hold then descent) bridges the restart; no "
                  f"vehicle's commanded thrust changes by more than {hil_restart.THRUST_JUMP_BOUND_N:.2f} N "
-                 "(T_m / 4) from one command to the next while the load is airborne, the hand-back included",
+                 "(T_m / 4) from one command to the next while the load is airborne, the hand-back included; "
+                 "the restarted controller sends nothing before its first reference (no motors-off setpoint "
+                 "with the load airborne)",
         recovery="the restarted controller starts its nominal from the measured state (first nominal within "
                  f"{hil_restart.NOMINAL_START_BOUND_M:g} m of it) and says so in controller/status "
                  "(nominal_initialised); the vehicles re-engage; the load is back at the goal",
@@ -38,16 +40,16 @@ CASES: tuple[FaultCase, ...] = (
         run=hil_restart.run, where="hil"),
     FaultCase(
         name=hil_restart.SWARMLINK_NAME, category="node",
-        fault="the Swarmlink node is killed (SIGKILL) in a hover and respawned at once (over vcan0: swarmlink "
-              "and vehicle_bridge in two processes)",
+        fault="the Swarmlink node is killed (SIGKILL) in a hover and respawned at once (swarmlink and "
+              "vehicle_bridge in two processes, over vcan0 where it exists, else over mavts_tcp, the loopback "
+              "TCP CAN bus)",
         detection=f"every vehicle FAILSAFE on the bus within {hil_node.DETECTION_BOUND_S:.2f} s (no setpoint "
                   "frames)",
         reaction="the vehicles' failsafe bridges the restart; no vehicle's commanded thrust changes by more "
                  f"than {hil_restart.THRUST_JUMP_BOUND_N:.2f} N (T_m / 4) from one command to the next while "
                  "the load is airborne",
         recovery="the restarted node re-arms the vehicles from the reference; they re-engage after the "
-                 "recovery ticks; the load is back at the goal. Where vcan0 is missing the row is not injected "
-                 "and fails, saying so",
+                 "recovery ticks; the load is back at the goal",
         test="test/test_faults_hil.py::test_a_restarted_swarmlink_node_is_bridged_by_the_failsafe",
         run=hil_restart.run_swarmlink, where="hil"),
     FaultCase(

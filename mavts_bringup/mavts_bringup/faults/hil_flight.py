@@ -1,11 +1,12 @@
 """One HIL flight for the node and link rows: ``scripts/mavts hil`` started, flown to a hover, injected, read.
 
 The flight is the real graph (plant, swarmlink_hil, controller, decision, operator, recorder) on the virtual
-bus, started by the orchestrator exactly as ``scripts/mavts hil`` does, with a hop scenario whose goal the
+bus, or with swarmlink and vehicle_bridge as two processes on another bus (``can``: vcan0, or ``mavts_tcp``
+whose hub the orchestrator starts), started by the orchestrator exactly as ``scripts/mavts hil`` does, with a hop scenario whose goal the
 operator holds for long (``settle_s`` longer than the row), so the row injects while the load hovers at the
 goal. The harness watches ``load/state`` with a client node of its own, injects (signals to the process groups
 the orchestrator recorded in ``processes.json``, parameters of the simulated vehicles), then interrupts the
-orchestrator, which stops the graph and closes the recording; the row is judged from ``recording.mcap``.
+orchestrator, which stops the graph and closes the recording; the row is judged from the bag ``recording/``.
 """
 from __future__ import annotations
 
@@ -122,7 +123,7 @@ def hil_flight(out: Path, seed: int, respawn: tuple[str, str] | None = None, can
     """Start the flight, yield once the load hovers at the goal; always stop the graph and close the recording.
 
     ``respawn`` = (package, executable): that node runs under :mod:`hil_respawn` (restarted when killed).
-    ``can``: the ``--can`` of ``scripts/mavts hil`` (``socketcan:vcan0`` runs swarmlink and vehicle_bridge
+    ``can``: the ``--can`` of ``scripts/mavts hil`` (anything but ``virtual`` runs swarmlink and vehicle_bridge
     as two processes).
     """
     out.mkdir(parents=True, exist_ok=True)
@@ -159,20 +160,17 @@ def hil_flight(out: Path, seed: int, respawn: tuple[str, str] | None = None, can
 
 
 def read_topics(path: Path, topics: tuple[str, ...], namespace: str = NAMESPACE) -> dict[str, list[tuple[float, Any]]]:
-    """(publish time [s, epoch], message) per topic of a recorder MCAP, in publish order.
+    """(publish time [s, epoch], message) per topic of the recorder's bag directory ``path``, in publish order.
 
     The publish time is the message's header stamp (the publisher's clock when it published), the receive
     time for types without a header: a recorder that falls behind on a loaded machine does not shift it.
     """
-    from mcap.reader import make_reader
-    from mcap_ros2.decoder import DecoderFactory
+    from mavts_bringup.bag import iter_decoded
 
     wanted = {f"{namespace}/{t}": t for t in topics}
     rows: dict[str, list[tuple[float, Any]]] = {t: [] for t in topics}
-    with open(path, "rb") as stream:
-        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
-        for _schema, channel, message, decoded in reader.iter_decoded_messages(topics=list(wanted)):
-            rows[wanted[channel.topic]].append((message.publish_time * 1e-9, decoded))
+    for topic, _log_ns, publish_ns, decoded in iter_decoded(path, wanted):
+        rows[wanted[topic]].append((publish_ns * 1e-9, decoded))
     for values in rows.values():
         values.sort(key=lambda row: row[0])
     return rows

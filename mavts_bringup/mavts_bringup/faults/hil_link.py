@@ -19,6 +19,7 @@ from rcl_interfaces.srv import SetParameters
 from mavts_bringup.faults.hil_flight import GROUND_Z_M, NAMESPACE, Flight, first_after, hil_flight, read_topics
 from mavts_bringup.faults.hil_support import conclude, fmt
 from mavts_bringup.faults.model import FaultContext, FaultResult
+from mavts_bringup.hil_graph import RECORDING_DIR
 
 NAME = "link_vehicle_silent"
 SILENT_VEHICLE = 2
@@ -123,7 +124,7 @@ def run(ctx: FaultContext) -> FaultResult:
         flight.spin(3.0)  # LANDING -> IDLE once at rest
         back_s = _set_silent(flight, [0])
         flight.spin(2.0)
-    d = _analyse(read_topics(flight.out / "recording.mcap", TOPICS), silent_s, back_s)
+    d = _analyse(read_topics(flight.out / RECORDING_DIR, TOPICS), silent_s, back_s)
     failures = _judge(d)
     d["bounds"] = {"detection_s": DETECTION_BOUND_S, "reaction_s": REACTION_BOUND_S, "hold_s": OFFLINE_HOLD_S,
                    "back_online_s": BACK_ONLINE_BOUND_S}

@@ -19,6 +19,7 @@ from mavts_swarmlink.protocol import (FAILSAFE_DESCENT_RATE_M_S, FAILSAFE_HOLD_S
 from mavts_bringup.faults.hil_flight import GROUND_Z_M, first_after, hil_flight, read_topics
 from mavts_bringup.faults.hil_support import conclude
 from mavts_bringup.faults.model import FaultContext, FaultResult
+from mavts_bringup.hil_graph import RECORDING_DIR
 
 NAME = "node_controller_stops"
 FREEZES_S = (0.2, 1.0)
@@ -159,7 +160,7 @@ def run(ctx: FaultContext) -> FaultResult:
             pass  # judged from the recording: no touchdown is a failing row
         flight.spin(FAILSAFE_LANDED_S + 2.0)  # motors off after the landing detector's time
         flight.signal("controller", signal.SIGKILL)  # stopped for good: nothing else would end it
-    rows = read_topics(flight.out / "recording.mcap", TOPICS)
+    rows = read_topics(flight.out / RECORDING_DIR, TOPICS)
     freezes = [_freeze(rows, stop, cont) for stop, cont in marks]
     descent = _descent(rows, marks[-1][0])
     failures, detection = _judge(freezes, descent)

@@ -7,9 +7,12 @@ harness SIGKILLs the running instance. Judged from the recording: the vehicles' 
 ``load/state``); while the load is airborne the commanded thrust of every vehicle (``plant/vehicle_commands``,
 what the flight controllers track) changes by no more than a stated bound from one tick to the next, the
 hand-back included;
-the load is back at the goal afterwards. The Swarmlink row needs SocketCAN (``vcan0``): on the virtual bus the
-Swarmlink node shares its process with the simulated vehicles, so killing it would kill the vehicles too; where
-``vcan0`` is missing the row is not injected and says why (a failing row, never a dropped one).
+the load is back at the goal afterwards. The Swarmlink row needs the two ends of the bus in two processes: on
+the virtual bus the Swarmlink node shares its process with the simulated vehicles, so killing it would kill the
+vehicles too. It runs over SocketCAN ``vcan0`` where that exists, else over ``mavts_tcp`` (the loopback TCP
+CAN bus, :mod:`mavts_swarmlink.tcp_bus`) on a free port, whose hub the orchestrator starts. Its failsafe is
+judged where the vehicles report it, on the bus (:mod:`mavts_bringup.faults.hil_bus_watch`): the
+``vehicles/telemetry`` topic comes from the very node that is down.
 """
 from __future__ import annotations
 
@@ -21,15 +24,17 @@ import time
 from pathlib import Path
 
 from mavts_swarmlink.protocol import DEFAULT_MAX_THRUST_N
+from mavts_swarmlink.tcp_hub import free_port
 
+from mavts_bringup.faults.hil_bus_watch import BusWatch
 from mavts_bringup.faults.hil_flight import GOAL_M, GROUND_Z_M, first_after, hil_flight, read_topics
 from mavts_bringup.faults.hil_node import DETECTION_BOUND_S, FAILSAFE_BIT, TILT_COS_MIN
 from mavts_bringup.faults.hil_support import conclude, fmt
 from mavts_bringup.faults.model import FaultContext, FaultResult
+from mavts_bringup.hil_graph import RECORDING_DIR
 
 NAME = "node_controller_restarted"
 SWARMLINK_NAME = "node_swarmlink_restarted"
-SWARMLINK_CAN = "socketcan:vcan0"
 VCAN_DEVICE = Path("/sys/class/net/vcan0")
 THRUST_JUMP_BOUND_N = 0.25 * DEFAULT_MAX_THRUST_N
 """Largest change of one vehicle's commanded thrust between consecutive commands [N] (a quarter of T_m)."""
@@ -77,11 +82,11 @@ def _analyse(rows: dict, kill_s: float, restart_s: float | None) -> dict:
     on_ground = [step for up, step in steps if not up]
     out["max_thrust_step_n"] = max(in_flight) if in_flight else None
     out["max_thrust_step_on_ground_n"] = max(on_ground) if on_ground else None
-    # Motors-off ticks of the restarted controller (before its first reference it counts as IDLE): harmless
-    # while fewer than RECOVERY_TICKS in a row; what matters is that no flight controller tracks them airborne.
+    # Motors-off setpoints from the restarted controller with the load in the air: recovery_ticks of them in
+    # a row would re-engage the vehicles on zero thrust, so the controller must send none before its reference.
     out["motors_off_setpoints_after_restart"] = sum(
         1 for t, m in rows["controller/setpoints"] if restart_s is not None and t >= restart_s
-        and t <= (resumed or restart_s) + 1.0 and all(s.thrust_n == 0.0 for s in m.setpoints))
+        and t <= (resumed or restart_s) + 1.0 and all(s.thrust_n == 0.0 for s in m.setpoints) and airborne(t))
     out["motors_off_tracked_airborne"] = sum(
         1 for t, m in commands if t >= kill_s and all(s.thrust_n == 0.0 for s in m.setpoints) and airborne(t))
     out["tilt_cos_min"] = min((1.0 - 2.0 * (m.pose.orientation.x ** 2 + m.pose.orientation.y ** 2)
@@ -117,6 +122,9 @@ def _judge(d: dict) -> list[str]:
             failures.append(f"first nominal {d.get('nominal_start_offset_m')} m from the measured state")
     if d["tilt_cos_min"] is None or d["tilt_cos_min"] < TILT_COS_MIN:
         failures.append(f"tilt e3'R0e3 down to {d['tilt_cos_min']} (band from {TILT_COS_MIN})")
+    if d["motors_off_setpoints_after_restart"]:
+        failures.append(f"the restarted controller sent {d['motors_off_setpoints_after_restart']} motors-off "
+                        "setpoints with the load airborne")
     if d["motors_off_tracked_airborne"]:
         failures.append(f"the flight controllers tracked {d['motors_off_tracked_airborne']} motors-off commands "
                         "with the load airborne")
@@ -129,43 +137,63 @@ def run(ctx: FaultContext) -> FaultResult:
     return _run_restart(ctx, NAME, ("mavts_controller", "controller"), "virtual")
 
 
+def swarmlink_can() -> str:
+    """The ``--can`` of the Swarmlink row: ``socketcan:vcan0`` where it exists, else ``mavts_tcp`` on a free port."""
+    return "socketcan:vcan0" if VCAN_DEVICE.exists() else f"mavts_tcp:{free_port()}"
+
+
 def run_swarmlink(ctx: FaultContext) -> FaultResult:
-    if not VCAN_DEVICE.exists():
-        return FaultResult(name=SWARMLINK_NAME, category="node", injected=False, detected=False,
-                           detection_time_s=None, behaviour_held=False, recovered=False, seed=ctx.seed,
-                           detail="not injected: needs vcan0 (swarmlink and vehicle_bridge in two processes); "
-                                  "this machine has none (scripts/vcan_up.sh)")
-    return _run_restart(ctx, SWARMLINK_NAME, ("mavts_swarmlink", "swarmlink"), SWARMLINK_CAN)
+    return _run_restart(ctx, SWARMLINK_NAME, ("mavts_swarmlink", "swarmlink"), swarmlink_can())
 
 
 def _run_restart(ctx: FaultContext, name: str, node: tuple[str, str], can: str) -> FaultResult:
     starts_file = ctx.out_dir / f"{node[1]}_starts.jsonl"
     with hil_flight(ctx.out_dir, ctx.seed, respawn=node, can=can) as flight:
-        first = _starts(starts_file)[-1]
-        kill_s = time.time()
-        os.kill(first["pid"], signal.SIGKILL)
-        flight.wait(lambda: len(_starts(starts_file)) >= 2, RESTART_TIMEOUT_S, f"the {node[1]} node to be restarted")
-        restart_s = _starts(starts_file)[-1]["started_s"]
-        if node[1] == "controller":
-            log = flight.out / "logs" / "controller.log"
-            flight.wait(lambda: log.read_text(errors="replace").count(NOMINAL_LOG_LINE) >= 2, RESTART_TIMEOUT_S,
-                        "the restarted controller's first nominal")
+        watch = BusWatch(can) if node[1] == "swarmlink" else None
         try:
-            flight.wait(flight.at_goal, BACK_AT_GOAL_TIMEOUT_S, "the load back at the goal")
-        except RuntimeError:
-            pass  # judged from the recording
-        flight.spin(2.0)
-    d = _analyse(read_topics(flight.out / "recording.mcap", TOPICS), kill_s, restart_s)
+            if watch is not None:
+                flight.spin(0.5)  # the vehicles' reports before the kill say which vehicles there are
+            first = _starts(starts_file)[-1]
+            kill_s = time.time()
+            os.kill(first["pid"], signal.SIGKILL)
+            flight.wait(lambda: len(_starts(starts_file)) >= 2, RESTART_TIMEOUT_S,
+                        f"the {node[1]} node to be restarted")
+            restart_s = _starts(starts_file)[-1]["started_s"]
+            if node[1] == "controller":
+                log = flight.out / "logs" / "controller.log"
+                flight.wait(lambda: log.read_text(errors="replace").count(NOMINAL_LOG_LINE) >= 2, RESTART_TIMEOUT_S,
+                            "the restarted controller's first nominal")
+            try:
+                if watch is not None:  # the failsafe hold keeps the load near the goal: wait for the hand-back itself
+                    flight.wait(lambda: (fs := watch.all_failsafe_after(kill_s)) is not None
+                                and watch.all_out_of_failsafe_after(fs) is not None, RESTART_TIMEOUT_S,
+                                "the vehicles to leave their failsafe")
+                flight.wait(flight.at_goal, BACK_AT_GOAL_TIMEOUT_S, "the load back at the goal")
+            except RuntimeError:
+                pass  # judged from the recording
+            flight.spin(2.0)
+        finally:
+            if watch is not None:
+                watch.stop()
+    d = _analyse(read_topics(flight.out / RECORDING_DIR, TOPICS), kill_s, restart_s)
     d["restarted"] = node[1]
+    if watch is not None:
+        d["can"] = can  # which bus joined the two processes
+        seen_s = watch.all_failsafe_after(kill_s)
+        d["failsafe_after_s"] = None if seen_s is None else seen_s - kill_s
+        d["failsafe_seen_on"] = "bus"
+        d["bus_watch"] = {"status_frames": len(watch.statuses), "rejected": watch.rejected,
+                          "errors": watch.bus_errors}
     failures = _judge(d)
     back = d["final_goal_error_m"] is not None and d["final_goal_error_m"] <= 0.15
     if not back:
         failures.append(f"not back at the goal ({d['final_goal_error_m']} m)")
     d["bounds"] = {"thrust_step_n": THRUST_JUMP_BOUND_N, "nominal_start_m": NOMINAL_START_BOUND_M,
                    "detection_s": DETECTION_BOUND_S}
+    over = f"over {can}, failsafe seen on the bus: " if watch is not None else ""
     said = (f"nominal from the measured state ({fmt(d.get('nominal_start_offset_m'))} m), said so: "
             f"{d.get('says_nominal_from_measured_state')}; " if node[1] == "controller" else "")
-    detail = conclude(ctx.out_dir, d, failures, f"failsafe {fmt(d['failsafe_after_s'])} s after the kill; restarted after "
+    detail = conclude(ctx.out_dir, d, failures, f"{over}failsafe {fmt(d['failsafe_after_s'])} s after the kill; restarted after "
               f"{fmt(None if d['restart_s'] is None else d['restart_s'] - kill_s)} s, setpoints again after "
               f"{fmt(d['setpoints_again_after_s'])} s, re-engaged after {fmt(d['reengaged_after_s'])} s; largest "
               f"thrust step {fmt(d['max_thrust_step_n'])} N; {said}"

@@ -43,8 +43,8 @@ class FaultySolver:
         return getattr(self.backend, name)
 
     def solve(self, w0: np.ndarray, p: np.ndarray, lbw: np.ndarray, ubw: np.ndarray,
-              max_iterations: int) -> BackendResult:
-        result = self.backend.solve(w0, p, lbw, ubw, max_iterations)
+              max_iterations: int, budget_s: float = math.inf) -> BackendResult:
+        result = self.backend.solve(w0, p, lbw, ubw, max_iterations, budget_s)
         if self.fault is None:
             return result
         self.injected += 1

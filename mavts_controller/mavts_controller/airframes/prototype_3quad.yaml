@@ -74,7 +74,7 @@ mpc:                                    # NMPC settings (docs/nmpc.md)
   options:                              # MpcConfig fields (nmpc_types.py)
     solver: sqp_hpipm                   # Gauss-Newton SQP / RTI + HPIPM; "ipopt" = slow reference solver
     codegen: true                       # compile QP data to C, cached in $MAVTS_CACHE_DIR (no gcc: uncompiled)
-    sqp_iterations: 1                   # 1 = real-time iteration
+    sqp_iterations: 1                   # 1 = real-time iteration; mpc.configure.CONVERGED_OPTIONS: converged SQP (docs/nmpc.md D6)
     first_solve_iterations: 20
     qp_tolerance: 1.0e-4
     tilt_margin: 0.01                   # nominal band = [a + 0.01, b - 0.01]: D3 of docs/nmpc.md

@@ -10,8 +10,9 @@ The ``mpc:`` section of an airframe YAML may hold::
     weights:  {q11, q12, r1, q21, q22, r2, h11, h21, h22: overrides of the
                airframe gains used by the NMPC cost, slack_quadratic, slack_linear}
     options:  {solver, codegen, sqp_iterations, first_solve_iterations,
-               qp_tolerance, time_budget_s, obstacle_slots, tilt_margin,
-               omega_margin_rad_s}
+               step_tolerance, qp_tolerance, refinement_damping,
+               refinement_qp_tolerance, time_budget_s, obstacle_slots,
+               tilt_margin, omega_margin_rad_s, ...: MpcConfig's fields}
 """
 
 from __future__ import annotations
@@ -36,6 +37,11 @@ feedback achieves (|Δ(e3ᵀR0e3)| ≤ |R0e3 − R̄0e3| ≤ θ̃) plus the real
 iteration's own constraint error; docs/nmpc.md, decision D3."""
 DEFAULT_OMEGA_MARGIN_RAD_S = 0.0
 """Extra margin below the tube-tightened rate bound ω̄max."""
+CONVERGED_OPTIONS = {"sqp_iterations": 40, "step_tolerance": 1e-3, "refinement_damping": 0.0,
+                     "refinement_qp_tolerance": 1e-6}
+"""``mpc.options`` (or ``mpc_config`` overrides) of the converged SQP: iterate until ‖Δw‖∞ ≤ 1e-3,
+undamped and with accurate QPs after the first iteration (docs/nmpc.md D6); the time budget still
+stops it early (status ``iteration_budget``)."""
 
 
 @dataclass(frozen=True)

@@ -24,6 +24,7 @@ rebuilds or recompiles anything.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, replace
 
@@ -121,7 +122,9 @@ class NominalMpc:
         if self.config.solver == "sqp_hpipm":
             self.backend: GaussNewtonSqp | IpoptSolver = GaussNewtonSqp(
                 problem, self.config.codegen, self.config.regularization,
-                self.config.step_tolerance, self.config.qp_tolerance, self.config.input_damping)
+                self.config.step_tolerance, self.config.qp_tolerance, self.config.input_damping,
+                self.config.refinement_damping, self.config.refinement_qp_tolerance,
+                time.thread_time if self.config.budget_clock == "cpu" else time.perf_counter)
         else:
             self.backend = IpoptSolver(problem, self.config.ipopt_tolerance,
                                        self.config.ipopt_max_iterations)
@@ -324,8 +327,11 @@ class NominalMpc:
         p = self.parameters(p_d, R_d, active, self.tilt_band(t_s))
         lbw, ubw = self._variable_bounds(x0)
         iterations = self.config.first_solve_iterations if cold else self.config.sqp_iterations
+        # a warm solve stops iterating before the budget (fewer iterations, status "iteration_budget");
+        # the cold start is exempt, as from the overrun check below
+        budget = math.inf if cold else self.config.budget_s
         start, start_cpu = time.perf_counter(), time.thread_time()
-        result = self.backend.solve(guess, p, lbw, ubw, iterations)
+        result = self.backend.solve(guess, p, lbw, ubw, iterations, budget)
         solve_time = time.perf_counter() - start
         # CPU time of this thread: what the solve costs without other processes' load
         solve_cpu = time.thread_time() - start_cpu
@@ -360,7 +366,9 @@ class NominalMpc:
                            states=xs, inputs=us, slacks=slacks, fallback=fallback,
                            terminal_constraint_active=active, cost=result.cost,
                            extra={"failures_in_row": self._failures_in_row, "cold_start": cold,
-                                  "solve_cpu_time_s": solve_cpu})
+                                  "solve_cpu_time_s": solve_cpu, "converged": bool(result.converged),
+                                  "step_norm": float(result.step_norm),
+                                  "step_tolerance": float(self.config.step_tolerance)})
 
     def with_config(self, **changes: object) -> "NominalMpc":
         """A new controller with some config fields changed (rebuilds)."""

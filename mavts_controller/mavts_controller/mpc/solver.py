@@ -21,8 +21,10 @@ Both return a ``BackendResult``; neither raises on a failed solve.
 
 from __future__ import annotations
 
+import math
 import subprocess
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import casadi as ca
@@ -57,6 +59,11 @@ class BackendResult:
         SQP iterations (QPs solved) or IPOPT iterations.
     cost : float
         Cost ``½‖r‖² + cᵀw`` at the returned iterate's linearisation point.
+    step_norm : float
+        ‖Δw‖∞ of the last SQP step (NaN for IPOPT): the convergence measure.
+    converged : bool
+        The SQP's last step was below its step tolerance, or IPOPT met its
+        own tolerance.
     """
 
     w: np.ndarray
@@ -64,6 +71,8 @@ class BackendResult:
     status: str
     iterations: int
     cost: float
+    step_norm: float = float("nan")
+    converged: bool = False
 
 
 class GaussNewtonSqp:
@@ -79,39 +88,54 @@ class GaussNewtonSqp:
         Added to the diagonal of ``JᵀJ`` so HPIPM's Riccati recursion sees a
         strictly positive definite Hessian (states with zero curvature).
     step_tolerance : float
-        Stop when ``‖Δw‖∞`` falls below this.
+        Converged when ``‖Δw‖∞`` falls below this (the SQP then stops).
     input_damping : float
         Proximal (Levenberg-Marquardt) weight on the wrench steps ΔF̄, Δτ̄
-        [1/N², 1/(N·m)²]. The paper-style input weights r1, r2 give the QP
-        almost no curvature in the wrench, while the bilinear R̄F̄ term of (21)
-        that Gauss-Newton drops is large: undamped full steps then cycle
-        between vertices of the input polytope (measured). The damping
-        changes the steps, not the solution (it vanishes as Δw → 0).
+        [1/N², 1/(N·m)²] of the first SQP iteration of a solve. The paper-style
+        input weights r1, r2 give the QP almost no curvature in the wrench,
+        while the bilinear R̄F̄ term of (21) that Gauss-Newton drops is large:
+        undamped full steps from a shifted plan then cycle between vertices of
+        the input polytope (measured). The damping changes the steps, not the
+        solution (it vanishes as Δw → 0), but it slows the SQP to a crawl
+        (steps of ~0.3 N per iteration after 12 iterations, measured).
     qp_tolerance : float
         HPIPM's residual tolerances (stationarity, equality, inequality,
-        complementarity). Its defaults (1e-8) are not reached in double
-        precision on this problem's scaling (forces ~100 N, slack weights
-        ~1e3), so HPIPM would stop at its iteration limit.
+        complementarity) in the first iteration. Its defaults (1e-8) are not
+        reached in double precision on this problem's scaling (forces ~100 N,
+        slack weights ~1e3), so HPIPM would stop at its iteration limit.
+    refinement_damping, refinement_qp_tolerance : float or None
+        Input damping and HPIPM tolerance of the iterations after the first
+        (None: the first iteration's). A converged solve needs both small:
+        with damping the steps stay at ~0.1-0.4, and with HPIPM at 1e-4 the
+        QP's own error (up to ~0.4 in the wrench) keeps the steps from
+        shrinking below ~0.1 (measured; docs/nmpc.md D6).
+    clock : callable
+        Clock of the time budget (``time.perf_counter`` or ``time.thread_time``).
     """
 
     def __init__(self, problem: SymbolicProblem, codegen: bool, regularization: float,
                  step_tolerance: float, qp_tolerance: float,
-                 input_damping: float = 0.0) -> None:
+                 input_damping: float = 0.0, refinement_damping: float | None = None,
+                 refinement_qp_tolerance: float | None = None,
+                 clock: Callable[[], float] = time.perf_counter) -> None:
         w, p = problem.w, problem.p
         r = problem.residual
         J = ca.jacobian(r, w)
-        diag = np.full(w.numel(), regularization)
         L = problem.layout
+        wrench = np.zeros(w.numel(), dtype=bool)
         for k in range(L.horizon_steps):
             u = L.u_index(k)
-            diag[u.start:u.start + 6] += input_damping
-        H = ca.triu(J.T @ J) + ca.diag(ca.DM(diag))
+            wrench[u.start:u.start + 6] = True
+        diagonal = ca.SX.sym("hessian_diagonal", w.numel())
+        H = ca.triu(J.T @ J) + ca.diag(diagonal)
         H = H + ca.triu(H, False).T
         g = J.T @ r + problem.linear_cost
         A = ca.jacobian(problem.constraints, w)
         cost = 0.5 * ca.sumsqr(r) + ca.dot(problem.linear_cost, w)
-        fun = ca.Function("mavts_nmpc_qp", [w, p], [H, g, A, problem.constraints, cost],
-                          ["w", "p"], ["H", "g", "A", "h", "cost"])
+        # the diagonal added to JᵀJ is an input, so the first (damped) and the later iterations share one
+        # compiled Function
+        fun = ca.Function("mavts_nmpc_qp", [w, p, diagonal], [H, g, A, problem.constraints, cost],
+                          ["w", "p", "hessian_diagonal"], ["H", "g", "A", "h", "cost"])
         self.compiled = False
         self.was_cached = False
         self.compile_error = ""
@@ -129,61 +153,92 @@ class GaussNewtonSqp:
         self._fun = fun
         self._lbg = problem.constraint_lb
         self._ubg = problem.constraint_ub
-        self._qp = ca.conic("mavts_nmpc_hpipm", "hpipm",
-                            {"h": H.sparsity(), "a": A.sparsity()},
-                            {"error_on_fail": False, "inf": HPIPM_INFINITY,
-                             "hpipm": {"mode": "speed_abs", "iter_max": HPIPM_MAX_ITERATIONS,
-                                       "res_g_max": qp_tolerance, "res_b_max": qp_tolerance,
-                                       "res_d_max": qp_tolerance, "res_m_max": qp_tolerance}})
+        later_damping = input_damping if refinement_damping is None else refinement_damping
+        self._diagonals = [np.where(wrench, regularization + d, regularization)
+                           for d in (input_damping, later_damping)]
         self._tol = step_tolerance
+        self._clock = clock
         # Buffers instead of DM arguments: converting the ~2000 bounds and the sparse H, A
         # to and from DMs cost ~0.3 ms per QP. The QP reads H, g, A where the QP-data
         # Function writes them; the unset warm-start inputs stay at their default, zero;
         # a fresh QP workspace per solve, as with DM calls (same answers).
         self._data = BufferedCall(self._fun)
-        self._qp_call = BufferedCall(self._qp, fresh_workspace=True)
+        tolerances = [qp_tolerance, qp_tolerance if refinement_qp_tolerance is None else refinement_qp_tolerance]
+        self._qp_calls = [self._qp_call_for(H.sparsity(), A.sparsity(), tol) for tol in tolerances[:1]]
+        if tolerances[1] != tolerances[0]:
+            self._qp_calls.append(self._qp_call_for(H.sparsity(), A.sparsity(), tolerances[1]))
+        else:
+            self._qp_calls.append(self._qp_calls[0])
+
+    def _qp_call_for(self, h_sparsity: ca.Sparsity, a_sparsity: ca.Sparsity, tolerance: float) -> BufferedCall:
+        qp = ca.conic("mavts_nmpc_hpipm", "hpipm", {"h": h_sparsity, "a": a_sparsity},
+                      {"error_on_fail": False, "inf": HPIPM_INFINITY,
+                       "hpipm": {"mode": "speed_abs", "iter_max": HPIPM_MAX_ITERATIONS,
+                                 "res_g_max": tolerance, "res_b_max": tolerance,
+                                 "res_d_max": tolerance, "res_m_max": tolerance}})
+        call = BufferedCall(qp, fresh_workspace=True)
         for data_index, name in enumerate(("h", "g", "a")):  # H, g, A: the data Function's first outputs
             qp_index = ca.conic_in().index(name)
-            if self._fun.sparsity_out(data_index) != self._qp.sparsity_in(qp_index):
+            if self._fun.sparsity_out(data_index) != qp.sparsity_in(qp_index):
                 raise RuntimeError(f"QP input {name!r}: the data Function's sparsity differs from the solver's")
-            self._qp_call.share_input(qp_index, self._data.outputs[data_index])
-        self._qp_bounds = [self._qp_call.inputs[ca.conic_in().index(name)] for name in ("lba", "uba", "lbx", "ubx")]
+            call.share_input(qp_index, self._data.outputs[data_index])
+        return call
 
     def solve(self, w0: np.ndarray, p: np.ndarray, lbw: np.ndarray, ubw: np.ndarray,
-              max_iterations: int) -> BackendResult:
-        """Run up to ``max_iterations`` full Gauss-Newton steps from ``w0`` (one thread at a time:
-        the QP data and bounds live in this solver's buffers)."""
+              max_iterations: int, budget_s: float = math.inf) -> BackendResult:
+        """Run up to ``max_iterations`` full Gauss-Newton steps from ``w0``.
+
+        Stops early when converged (``‖Δw‖∞ ≤ step_tolerance``, status
+        ``"converged"``) or when the next iteration would end after
+        ``budget_s`` (on this solver's clock, predicted from the slowest
+        iteration so far; status ``"iteration_budget"``). The first iteration
+        always runs: whether it fits is the caller's overrun check. One thread
+        at a time: the QP data and bounds live in this solver's buffers.
+        """
+        start = self._clock()
         w = np.array(w0, dtype=float)
         cost = float("nan")
         status = "max_iterations"
         iterations = 0
-        w_in, p_in = self._data.inputs
+        step = float("nan")
+        slowest = 0.0
+        w_in, p_in, diagonal_in = self._data.inputs
         p = np.ravel(p)
         if p.size != p_in.size:  # no silent broadcasting into the buffer
             raise ValueError(f"p has {p.size} entries, the QP-data Function takes {p_in.size}")
         p_in[:] = p
         _, _, _, h, cost_out = self._data.outputs
-        lba, uba, lbx, ubx = self._qp_bounds
         for _ in range(max_iterations):
+            begun = self._clock()
+            if iterations > 0 and begun - start + slowest > budget_s:
+                status = "iteration_budget"
+                break
+            later = min(iterations, 1)
+            qp_call = self._qp_calls[later]
+            diagonal_in[:] = self._diagonals[later]
             w_in[:] = w
             self._data.evaluate()
             cost = float(cost_out[0])
+            lba, uba, lbx, ubx = (qp_call.inputs[ca.conic_in().index(name)]
+                                  for name in ("lba", "uba", "lbx", "ubx"))
             np.subtract(self._lbg, h, out=lba)
             np.subtract(self._ubg, h, out=uba)
             np.subtract(lbw, w, out=lbx)
             np.subtract(ubw, w, out=ubx)
-            self._qp_call.evaluate()
+            qp_call.evaluate()
             iterations += 1
-            stats = self._qp_call.stats()
-            dw = self._qp_call.outputs[0].copy()
+            stats = qp_call.stats()
+            dw = qp_call.outputs[0].copy()
             if not stats.get("success", False) or not np.all(np.isfinite(dw)):
                 return BackendResult(w, False, f"qp_failed:{stats.get('return_status')}",
-                                     iterations, cost)
+                                     iterations, cost, step)
             w = w + dw
-            if np.max(np.abs(dw)) < self._tol:
+            step = float(np.max(np.abs(dw)))
+            slowest = max(slowest, self._clock() - begun)
+            if step < self._tol:
                 status = "converged"
                 break
-        return BackendResult(w, True, status, iterations, cost)
+        return BackendResult(w, True, status, iterations, cost, step, status == "converged")
 
 
 class IpoptSolver:
@@ -207,9 +262,9 @@ class IpoptSolver:
         self.build_seconds = 0.0
 
     def solve(self, w0: np.ndarray, p: np.ndarray, lbw: np.ndarray, ubw: np.ndarray,
-              max_iterations: int) -> BackendResult:
-        """One IPOPT solve warm-started from ``w0`` (``max_iterations`` unused)."""
-        del max_iterations  # IPOPT's own limit is fixed at construction
+              max_iterations: int, budget_s: float = math.inf) -> BackendResult:
+        """One IPOPT solve warm-started from ``w0`` (``max_iterations`` and ``budget_s`` unused)."""
+        del max_iterations, budget_s  # IPOPT's own limit is fixed at construction
         kwargs = {"x0": w0, "p": p, "lbx": lbw, "ubx": ubw, "lbg": self._lbg, "ubg": self._ubg}
         if self._lam_g is not None:
             kwargs.update(lam_g0=self._lam_g, lam_x0=self._lam_x)
@@ -221,4 +276,4 @@ class IpoptSolver:
             self._lam_g = np.ravel(sol["lam_g"].full())
             self._lam_x = np.ravel(sol["lam_x"].full())
         return BackendResult(w, ok, str(stats.get("return_status")),
-                             int(stats.get("iter_count", 0)), float(sol["f"]))
+                             int(stats.get("iter_count", 0)), float(sol["f"]), converged=ok)

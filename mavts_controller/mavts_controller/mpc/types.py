@@ -185,14 +185,23 @@ class MpcConfig:
     sample_s : δt [s] (paper 0.1 s).
     solver : one of ``SOLVERS``.
     codegen : compile the SQP's QP-data function to C (cached).
-    sqp_iterations : SQP iterations per sample; 1 = real-time iteration.
+    sqp_iterations : at most this many SQP iterations per warm sample; 1 =
+        real-time iteration; more = iterate until converged (``step_tolerance``)
+        or until the next iteration would not fit the time budget.
     first_solve_iterations : SQP iterations of a cold start.
-    step_tolerance : SQP stops early when ‖Δw‖∞ is below this.
-    qp_tolerance : HPIPM residual tolerances.
+    step_tolerance : the SQP is converged (and stops) when ‖Δw‖∞ is below
+        this (mixed units: N, N·m, m, m/s, rad/s and rotation entries).
+    qp_tolerance : HPIPM residual tolerances (first SQP iteration).
     regularization : diagonal added to the Gauss-Newton Hessian.
-    input_damping : proximal weight on wrench steps (see ``GaussNewtonSqp``).
-    time_budget_s : a solve slower than this is treated as failed (fallback);
-        ``None`` means ``sample_s``; ``math.inf`` disables the check.
+    input_damping : proximal weight on wrench steps of the first SQP
+        iteration (see ``GaussNewtonSqp``).
+    refinement_damping, refinement_qp_tolerance : input damping and HPIPM
+        tolerance of the SQP iterations after the first (``None``: as the
+        first); a converged solve needs 0 and 1e-6 (docs/nmpc.md D6).
+    time_budget_s : a warm solve stops iterating when the next SQP iteration
+        would end after this (status ``iteration_budget``), and a solve slower
+        than this is treated as failed (fallback); ``None`` means
+        ``sample_s``; ``math.inf`` disables both.
     obstacle_slots : obstacles the problem is built for (unused slots are
         parked far away; more obstacles need a rebuild).
     ipopt_tolerance, ipopt_max_iterations : IPOPT settings.
@@ -215,6 +224,8 @@ class MpcConfig:
     qp_tolerance: float = 1e-4
     regularization: float = 1e-6
     input_damping: float = 1e-2
+    refinement_damping: float | None = None
+    refinement_qp_tolerance: float | None = None
     time_budget_s: float | None = None
     obstacle_slots: int = 1
     ipopt_tolerance: float = 1e-6
@@ -234,6 +245,10 @@ class MpcConfig:
                 raise ValueError(f"{name} must be an int >= 1, got {v}")
         if not float(self.input_damping) >= 0.0:
             raise ValueError(f"input_damping must be >= 0, got {self.input_damping}")
+        if self.refinement_damping is not None and not float(self.refinement_damping) >= 0.0:
+            raise ValueError(f"refinement_damping must be >= 0 or None, got {self.refinement_damping}")
+        if self.refinement_qp_tolerance is not None:
+            _positive("refinement_qp_tolerance", self.refinement_qp_tolerance)
         for name in ("step_tolerance", "qp_tolerance", "regularization", "ipopt_tolerance"):
             _positive(name, getattr(self, name))
         if self.time_budget_s is not None and not float(self.time_budget_s) > 0.0:

@@ -127,7 +127,15 @@ class MpcWorker:
 
     def start(self, timeout_s: float) -> None:
         """Start and wait until the worker has built its NMPC (RuntimeError with its reason otherwise)."""
+        self.launch()
+        self.wait_ready(timeout_s)
+
+    def launch(self) -> None:
+        """Start the worker process without waiting: its build overlaps whatever the owner does next."""
         self._process.start()
+
+    def wait_ready(self, timeout_s: float) -> None:
+        """Wait until the launched worker has built its NMPC (RuntimeError with its reason otherwise)."""
         try:
             answer = self._results.get(timeout=timeout_s)
         except queue.Empty:

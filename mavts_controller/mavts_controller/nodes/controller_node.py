@@ -16,9 +16,11 @@ publishes ``controller/nominal`` (mavts_msgs/NominalTrajectory, per plan) and
 Modes: IDLE sends motors-off setpoints (level, zero thrust) and forgets the
 nominal; any other mode flies the reference (the next flight starts again
 from ζ̄ = ζ, Algorithm 1's initialisation, which ``controller/status.nominal_initialised``
-and the log report). Before its first reference it counts as IDLE. A flight whose
-take-off it did not see from IDLE (a restart in flight) gets no setpoints until its
-first plan, so the vehicles stay in their failsafe meanwhile rather than take motors-off. A reference the NMPC refuses (not
+and the log report). Before its first reference it sends nothing: it cannot tell a load on
+the ground from one in the air, and motors-off setpoints to vehicles bridging a restart in
+flight in their failsafe would re-engage them on zero thrust once ``recovery_ticks`` of them
+arrived. A flight whose take-off it did not see from IDLE (a restart in flight) gets no
+setpoints until its first plan, so the vehicles stay in their failsafe meanwhile. A reference the NMPC refuses (not
 admissible) is reported and the last valid one stays in force. Without a
 fresh load state no setpoints are sent, so the vehicles enter their own
 failsafe (mavts_swarmlink.vehicle_endpoint). Each load-state sample passes
@@ -61,10 +63,10 @@ PARAMETERS = (
     ParamSpec("joint_cos_min", 0.7, "1", "joint range L_c: e3'R0'R_i e3 >= L_c (14)", 0.01, 0.99),
     ParamSpec("feedback_rate_hz", 100.0, "Hz",
               "highest rate of feedback ticks: one per load/state sample, samples closer than half a period skipped",
-              20.0, 1000.0),
-    ParamSpec("status_rate_hz", 10.0, "Hz", "rate of controller/status", 0.5, 100.0),
+              20.0, 1000.0, runtime=True),
+    ParamSpec("status_rate_hz", 10.0, "Hz", "rate of controller/status", 0.5, 100.0, runtime=True),
     ParamSpec("state_timeout_s", 0.1, "s", "a load state older than this is lost: no setpoints (vehicle failsafe)",
-              0.01, 5.0),
+              0.01, 5.0, runtime=True),
     ParamSpec("mpc_start_timeout_s", 300.0, "s", "time allowed to build the NMPC (first build compiles it)",
               1.0, 3600.0),
 )
@@ -101,19 +103,20 @@ def idle_commands(n: int, load_rotation: np.ndarray) -> list[VehicleCommand]:
 class ControllerNode(Node):
     def __init__(self) -> None:
         super().__init__("controller")
-        values = declare_parameters(self, PARAMETERS)
+        values = declare_parameters(self, PARAMETERS, apply=self._apply_parameters)
         spec = spec_from_parameters(values)
-        try:
-            self._controller = build_tube_mpc(spec)
-        except (ValueError, OSError) as error:
-            raise ParameterError(str(error)) from error
-        self._n = self._controller.model.n
+        # The worker first: its interpreter start and NMPC build (seconds) overlap this process's own
+        # build, which matters most when the node is respawned with the load in the air.
         self.get_logger().info(f"building the NMPC worker for {spec.airframe} (first build compiles; cached after)")
         self._worker = MpcWorker(spec)
+        self._worker.launch()
         try:
-            self._worker.start(values["mpc_start_timeout_s"])
-        except RuntimeError as error:
+            self._controller = build_tube_mpc(spec)
+            self._worker.wait_ready(values["mpc_start_timeout_s"])
+        except (ValueError, OSError, RuntimeError) as error:
+            self._worker.stop()
             raise ParameterError(str(error)) from error
+        self._n = self._controller.model.n
         self._state_timeout_s = values["state_timeout_s"]
         self._state_check = LoadStateCheck()
         self._rejection = ""  # reason and detail of the last rejected load/state sample
@@ -122,7 +125,8 @@ class ControllerNode(Node):
         self._state_stamp = None
         self._state_time_s = -np.inf
         self._vehicle_states: dict = {}
-        self._mode = FlightMode.IDLE
+        self._mode = FlightMode.IDLE                 # reported as IDLE until a reference says otherwise
+        self._have_reference = False                 # no setpoints of any kind before the first reference
         self._reference: LoadReference | None = None       # last one the NMPC accepted
         self._pending: LoadReference | None = None         # newest one asked for
         self._needs_reset = True
@@ -144,11 +148,21 @@ class ControllerNode(Node):
         self.create_subscription(LoadStateMsg, "load/state", self._on_state, CONTROL_QOS)
         self.create_subscription(LoadReferenceMsg, "reference", self._on_reference, COMMAND_QOS)
         self.create_subscription(VehicleTelemetryArray, "vehicles/telemetry", self._on_telemetry, CONTROL_QOS)
-        self.create_timer(1.0 / values["status_rate_hz"], self._publish_status)
+        self._status_timer = self.create_timer(1.0 / values["status_rate_hz"], self._publish_status)
         tube = self._controller.tube
         self.get_logger().info(
             f"controller ready: n = {self._n}, MPC every {self._controller.sample_s} s, feedback on each "
             f"load/state sample (at most {values['feedback_rate_hz']} Hz), tube: position {tube.position_m:.3f} m, attitude {tube.attitude_error:.4f}")
+
+    def _apply_parameters(self, changes: dict) -> None:
+        """Run-time parameter changes (rates and the state timeout; the NMPC and its sets are start-up only)."""
+        if "state_timeout_s" in changes:
+            self._state_timeout_s = float(changes["state_timeout_s"])
+        if "feedback_rate_hz" in changes:
+            self._feedback_period_s = 1.0 / float(changes["feedback_rate_hz"])
+        if "status_rate_hz" in changes:
+            self.destroy_timer(self._status_timer)
+            self._status_timer = self.create_timer(1.0 / float(changes["status_rate_hz"]), self._publish_status)
 
     # ------------------------------------------------------------------ inputs
     def _now_s(self) -> float:
@@ -184,6 +198,7 @@ class ControllerNode(Node):
         except ValueError as error:
             self.get_logger().warning(f"reference dropped, the last valid one stays: {error}")
             return
+        self._have_reference = True
         if mode == FlightMode.IDLE:
             self._seen_idle = True
             if self._mode != FlightMode.IDLE:
@@ -208,6 +223,9 @@ class ControllerNode(Node):
         self._adopt_results()
         if self._state is None or now - self._state_time_s > self._state_timeout_s:
             self._fallback, self._fallback_reason = "hold", "no fresh load/state: no setpoints (vehicle failsafe)"
+            return
+        if not self._have_reference:
+            self._fallback, self._fallback_reason = "hold", "no reference yet: no setpoints (vehicle failsafe)"
             return
         if self._mode == FlightMode.IDLE:
             self._publish(idle_commands(self._n, self._state.rotation))

@@ -3,7 +3,8 @@
 Subscribes (relative names, so a namespace works):
   ``load/state``  mavts_msgs/LoadState       measured load (ground pose, auto transitions)
   ``goal_pose``   geometry_msgs/PoseStamped  goal of the system COM + load attitude, frame ``world``
-  ``joy``         sensor_msgs/Joy            sticks move the goal (FLIGHT only)
+  ``joy``         sensor_msgs/Joy            sticks move the goal (FLIGHT only); buttons take off, land,
+                                             hold and stop (:mod:`mavts_controller.joystick_buttons`)
   ``swarmlink/link_health``  mavts_msgs/LinkHealthArray  vehicles offline: HOLD, then LANDING
 Serves:
   ``set_mode``    mavts_msgs/srv/SetMode     idle / take-off / flight / hold / landing
@@ -24,6 +25,7 @@ from sensor_msgs.msg import Joy
 from std_msgs.msg import String
 
 from mavts_controller.decision import DecisionLimits, DecisionLogic, Obstacle, Outcome
+from mavts_controller.joystick_buttons import ButtonMap, JoystickButtons
 from mavts_controller.nodes.conversions import WORLD_FRAME_ID, array3, load_state_from_msg, reference_to_msg, rotation
 from mavts_controller.nodes.mission_params import MISSION_PARAMETERS
 from mavts_controller.nodes.node_params import (COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS, OPERATOR_QOS, ParameterError,
@@ -41,20 +43,29 @@ PARAMETERS = MISSION_PARAMETERS + (
     ParamSpec("workspace_min_m", [-20.0, -20.0, -30.0], "m, {E}", "lower corner of the goal box", -1e4, 1e4),
     ParamSpec("workspace_max_m", [20.0, 20.0, 15.0], "m, {E}", "upper corner of the goal box", -1e4, 1e4),
     ParamSpec("obstacle_margin_m", 0.3, "m", "clearance a goal keeps from an obstacle surface (position tube)", 0.0, 100.0),
-    ParamSpec("takeoff_height_m", 2.0, "m", "climb of the take-off pose above the ground pose", 0.1, 100.0),
+    ParamSpec("takeoff_height_m", 2.0, "m", "climb of the take-off pose above the ground pose", 0.1, 100.0, runtime=True),
     ParamSpec("vertical_lead_m", 0.5, "m", "take-off/landing reference leads the measured height by at most this",
-              0.05, 10.0),
-    ParamSpec("position_tolerance_m", 0.15, "m", "pose reached: position error (ends take-off and landing)", 0.01, 10.0),
-    ParamSpec("attitude_tolerance_rad", 0.1, "rad", "pose reached: attitude error", 0.001, 3.14),
-    ParamSpec("landed_speed_m_s", 0.1, "m/s", "pose reached: speed", 0.001, 10.0),
-    ParamSpec("joystick_max_speed_m_s", 1.0, "m/s", "goal speed at full stick", 0.0, 10.0),
-    ParamSpec("joystick_max_yaw_rate_rad_s", 0.5, "rad/s", "goal yaw rate at full stick", 0.0, 5.0),
-    ParamSpec("joystick_deadband", 0.05, "1", "stick magnitude ignored around centre", 0.0, 0.99),
-    ParamSpec("joystick_axes", [1, 0, 4, 3], "index", "Joy axes driving goal x, y, z, yaw", 0, 64),
-    ParamSpec("joystick_axis_signs", [1.0, -1.0, -1.0, -1.0], "1", "sign of each of those axes (z down)", -1.0, 1.0),
-    ParamSpec("publish_rate_hz", 10.0, "Hz", "reference republish rate", 0.5, 200.0),
-    ParamSpec("offline_hold_s", 2.0, "s", "a vehicle offline this long in HOLD: LANDING", 0.0, 600.0),
+              0.05, 10.0, runtime=True),
+    ParamSpec("position_tolerance_m", 0.15, "m", "pose reached: position error (ends take-off and landing)",
+              0.01, 10.0, runtime=True),
+    ParamSpec("attitude_tolerance_rad", 0.1, "rad", "pose reached: attitude error", 0.001, 3.14, runtime=True),
+    ParamSpec("landed_speed_m_s", 0.1, "m/s", "pose reached: speed", 0.001, 10.0, runtime=True),
+    ParamSpec("joystick_max_speed_m_s", 1.0, "m/s", "goal speed at full stick", 0.0, 10.0, runtime=True),
+    ParamSpec("joystick_max_yaw_rate_rad_s", 0.5, "rad/s", "goal yaw rate at full stick", 0.0, 5.0, runtime=True),
+    ParamSpec("joystick_deadband", 0.05, "1", "stick magnitude ignored around centre", 0.0, 0.99, runtime=True),
+    ParamSpec("joystick_axes", [1, 0, 4, 3], "index", "Joy axes driving goal x, y, z, yaw", 0, 64, runtime=True),
+    ParamSpec("joystick_axis_signs", [1.0, -1.0, -1.0, -1.0], "1", "sign of each of those axes (z down)",
+              -1.0, 1.0, runtime=True),
+    ParamSpec("publish_rate_hz", 10.0, "Hz", "reference republish rate", 0.5, 200.0, runtime=True),
+    ParamSpec("offline_hold_s", 2.0, "s", "a vehicle offline this long in HOLD: LANDING", 0.0, 600.0, runtime=True),
     ParamSpec("vehicle_yaw_rad", 0.0, "rad", "yaw reference psi of every vehicle (46)", -3.1416, 3.1416),
+    ParamSpec("joystick_button_takeoff", 0, "index", "Joy button requesting TAKEOFF (-1: none; A on a gamepad)",
+              -1, 64),
+    ParamSpec("joystick_button_land", 1, "index", "Joy button requesting LANDING (-1: none; B)", -1, 64),
+    ParamSpec("joystick_button_hold", 2, "index", "Joy button requesting HOLD (-1: none; X)", -1, 64),
+    ParamSpec("joystick_button_emergency_stop", 6, "index",
+              "Joy button: LANDING from any mode, take-off and hold buttons refused until IDLE (-1: none; back)",
+              -1, 64),
 )
 
 
@@ -80,16 +91,29 @@ def limits_from_parameters(values: dict) -> DecisionLimits:
         raise ParameterError(str(error)) from error
 
 
+def joystick_mapping(values: dict) -> tuple[list[int], np.ndarray]:
+    """The Joy axes driving goal x, y, z and yaw, and their signs."""
+    axes = [int(a) for a in values["joystick_axes"]]
+    signs = np.asarray(values["joystick_axis_signs"], dtype=float)
+    if len(axes) != 4 or signs.shape != (4,):
+        raise ParameterError("parameters 'joystick_axes' and 'joystick_axis_signs' need 4 entries (x, y, z, yaw)")
+    return axes, signs
+
+
 class DecisionNode(Node):
     def __init__(self) -> None:
         super().__init__("decision")
-        self._values = declare_parameters(self, PARAMETERS)
+        self._values = declare_parameters(self, PARAMETERS, apply=self._apply_parameters)
         self._logic = DecisionLogic(limits=limits_from_parameters(self._values))
-        self._joystick_axes = [int(a) for a in self._values["joystick_axes"]]
-        self._joystick_signs = np.asarray(self._values["joystick_axis_signs"], dtype=float)
-        if len(self._joystick_axes) != 4 or self._joystick_signs.shape != (4,):
-            raise ParameterError("parameters 'joystick_axes' and 'joystick_axis_signs' need 4 entries (x, y, z, yaw)")
+        self._joystick_axes, self._joystick_signs = joystick_mapping(self._values)
         self._last_joy_time_s: float | None = None
+        try:
+            self._buttons = JoystickButtons(ButtonMap(
+                takeoff=self._values["joystick_button_takeoff"], land=self._values["joystick_button_land"],
+                hold=self._values["joystick_button_hold"],
+                emergency_stop=self._values["joystick_button_emergency_stop"]))
+        except ValueError as error:
+            raise ParameterError(str(error)) from error
         self._reference_pub = self.create_publisher(LoadReferenceMsg, "reference", COMMAND_QOS)
         self._events_pub = self.create_publisher(String, "decision/events", DIAGNOSTIC_QOS)
         self.create_subscription(LoadStateMsg, "load/state", self._on_state, CONTROL_QOS)
@@ -97,9 +121,20 @@ class DecisionNode(Node):
         self.create_subscription(Joy, "joy", self._on_joy, OPERATOR_QOS)
         self.create_subscription(LinkHealthArray, "swarmlink/link_health", self._on_link_health, DIAGNOSTIC_QOS)
         self.create_service(SetMode, "set_mode", self._on_set_mode)
-        self.create_timer(1.0 / self._values["publish_rate_hz"], self._on_timer)
+        self._timer = self.create_timer(1.0 / self._values["publish_rate_hz"], self._on_timer)
         self.get_logger().info(f"decision ready: mode {self._logic.mode.name}, tilt band "
                                f"{self._logic.limits.tilt_cos_band}, {len(self._logic.limits.obstacles)} obstacles")
+
+    def _apply_parameters(self, changes: dict) -> None:
+        """Run-time parameter changes: checked together with the values they must agree with, then applied."""
+        values = {**self._values, **changes}
+        limits = limits_from_parameters(values)
+        axes, signs = joystick_mapping(values)
+        self._values, self._logic.limits = values, limits
+        self._joystick_axes, self._joystick_signs = axes, signs
+        if "publish_rate_hz" in changes:
+            self.destroy_timer(self._timer)
+            self._timer = self.create_timer(1.0 / values["publish_rate_hz"], self._on_timer)
 
     def _event(self, what: str, outcome: Outcome) -> None:
         text = f"{what}: {'accepted' if outcome.accepted else 'REFUSED'}: {outcome.reason}"
@@ -152,6 +187,14 @@ class DecisionNode(Node):
             self._publish_reference()
 
     def _on_joy(self, message: Joy) -> None:
+        for action in self._buttons.pressed(message.buttons):
+            target, reason = self._buttons.request(action, self._logic.mode)
+            outcome = Outcome(False, reason) if target is None else self._logic.request_mode(target)
+            if target is not None and action == "emergency_stop":
+                outcome = Outcome(outcome.accepted, f"{reason}: {outcome.reason}")
+            self._event(f"joy {action}", outcome)
+            if outcome.accepted:
+                self._publish_reference()
         now_s = self.get_clock().now().nanoseconds * 1e-9
         dt_s = 0.0 if self._last_joy_time_s is None else min(now_s - self._last_joy_time_s, MAX_JOYSTICK_STEP_S)
         self._last_joy_time_s = now_s

@@ -5,6 +5,13 @@ Each node declares its parameters once, from a table of :class:`ParamSpec`
 validated values to freeze into its core's settings dataclass. A value out
 of range at start-up is refused with the parameter's name, value and bound
 (:class:`ParameterError`); the node's ``main`` turns it into exit code 2.
+
+A parameter whose spec says ``runtime=True`` can also be changed on the
+running node (``ros2 param set``): :func:`accept_runtime_changes` checks the
+new values with the same ranges, hands them to the node to apply, and answers
+the request with the reason when it refuses; the node keeps its old value
+then. Every other parameter is refused as start-up only, since the node read
+it once into a core it does not rebuild.
 """
 from __future__ import annotations
 
@@ -15,10 +22,11 @@ from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 # Control data: the newest sample matters, a late one is worthless, so no
@@ -45,6 +53,7 @@ class ParamSpec:
     """One node parameter: default, unit, meaning and admissible range.
 
     ``low``/``high`` bound numbers (inclusive); ``choices`` bounds strings.
+    ``runtime``: the running node applies a new value (else start-up only).
     """
 
     name: str
@@ -54,11 +63,13 @@ class ParamSpec:
     low: float | None = None
     high: float | None = None
     choices: tuple[str, ...] = ()
+    runtime: bool = False
 
     def descriptor(self) -> ParameterDescriptor:
         text = f"{self.description} [{self.unit}]" if self.unit else self.description
         if self.choices:
             text += f" (one of: {', '.join(self.choices)})"
+        text += "; can change at run time" if self.runtime else "; start-up only"
         descriptor = ParameterDescriptor(name=self.name, description=text)
         # rclpy ranges need both ends and a step; they show in `ros2 param describe`.
         if isinstance(self.default, bool) or self.low is None or self.high is None:
@@ -85,8 +96,14 @@ class ParamSpec:
         return value
 
 
-def declare_parameters(node: Node, specs: Sequence[ParamSpec]) -> dict[str, Any]:
-    """Declare every parameter once and return their validated values by name."""
+def declare_parameters(node: Node, specs: Sequence[ParamSpec],
+                       apply: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+    """Declare every parameter once and return their validated values by name.
+
+    Later set requests go through :func:`accept_runtime_changes` with ``apply``
+    (needed when any spec is ``runtime``), so no parameter changes on the
+    running node without being checked and applied.
+    """
     values: dict[str, Any] = {}
     for spec in specs:
         try:
@@ -94,16 +111,65 @@ def declare_parameters(node: Node, specs: Sequence[ParamSpec]) -> dict[str, Any]
         except Exception as error:  # rclpy raises its own types for range/type failures
             raise ParameterError(f"parameter '{spec.name}': {error}") from error
         values[spec.name] = spec.check(parameter.value)
+    accept_runtime_changes(node, specs, apply)
     return values
+
+
+STARTUP_ONLY = "start-up only"
+"""The reason a set request for a parameter without ``runtime`` gets (with the name and what to do)."""
+
+
+def accept_runtime_changes(node: Node, specs: Sequence[ParamSpec],
+                           apply: Callable[[dict[str, Any]], None] | None = None) -> None:
+    """Answer parameter set requests on ``node``: check, then apply or refuse with the reason.
+
+    A request is taken whole or not at all. It is refused when it names a
+    parameter of ``specs`` that is not ``runtime`` (start-up only) or a value
+    outside its range (the bound is named). Otherwise ``apply`` gets the new
+    values by name; it checks what one value cannot show (two parameters that
+    must agree) and raises :class:`ParameterError` to refuse, before it
+    changes anything. Parameters outside ``specs`` (rclpy's own, such as
+    ``use_sim_time``) are left to rclpy.
+    """
+    by_name = {spec.name: spec for spec in specs}
+    if apply is None and any(spec.runtime for spec in specs):
+        raise ValueError("run-time parameters need an apply function")
+
+    def refuse(reason: str) -> SetParametersResult:
+        node.get_logger().warning(f"parameter change refused: {reason}")
+        return SetParametersResult(successful=False, reason=reason)
+
+    def on_set(parameters: list[Parameter]) -> SetParametersResult:
+        changes: dict[str, Any] = {}
+        for parameter in parameters:
+            spec = by_name.get(parameter.name)
+            if spec is None:
+                continue
+            if not spec.runtime:
+                return refuse(f"parameter '{spec.name}' is {STARTUP_ONLY}: restart the node to change it")
+            try:
+                changes[spec.name] = spec.check(parameter.value)
+            except ParameterError as error:
+                return refuse(str(error))
+        if changes and apply is not None:
+            try:
+                apply(changes)
+            except ParameterError as error:
+                return refuse(str(error))
+            node.get_logger().info(f"parameters changed: {changes}")
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(on_set)
 
 
 def parameter_table_markdown(specs: Sequence[ParamSpec]) -> str:
     """The parameter table of one node (docs/nodes.md)."""
-    rows = ["| parameter | default | unit | range | meaning |", "| --- | --- | --- | --- | --- |"]
+    rows = ["| parameter | default | unit | range | changes | meaning |", "| --- | --- | --- | --- | --- | --- |"]
     for spec in specs:
         bound = ", ".join(spec.choices) if spec.choices else (
             f"[{spec.low}, {spec.high}]" if spec.low is not None or spec.high is not None else "")
-        rows.append(f"| `{spec.name}` | `{spec.default!r}` | {spec.unit} | {bound} | {spec.description} |")
+        when = "run time" if spec.runtime else STARTUP_ONLY
+        rows.append(f"| `{spec.name}` | `{spec.default!r}` | {spec.unit} | {bound} | {when} | {spec.description} |")
     return "\n".join(rows)
 
 

@@ -8,6 +8,14 @@ feedback at 100 Hz) for ``--steps`` MPC samples and reports:
   NMPC's numerical solve at N = 7 (warm-started real-time iterations; the
   cold first solve is excluded and printed separately);
 * ``mpc_n20_solve_median_ms``: the same at N = 20;
+* the converged SQP (``mpc.configure.CONVERGED_OPTIONS``: until ‖Δw‖∞ ≤
+  1e-3) closed loop on the same scenario and seed: ``mpc_converged_solve_median_ms``,
+  ``mpc_converged_solve_p99_ms``, ``mpc_converged_iterations_median`` and
+  ``mpc_sqp_iteration_median_ms`` (solve time / iterations, median over its
+  samples); in that run IPOPT solves every sample's problem too (same
+  arguments, timed on their own, its answers unused):
+  ``mpc_ipopt_solve_median_ms``; the extras give the ratio, the fraction of
+  samples that converged and the largest first-wrench difference to IPOPT;
 * ``feedback_allocation_median_ms``: per feedback call for six vehicles, the
   ancillary law (32)-(34) (with the nominal point, one compiled call:
   ``algorithm.nominal_feedback_function``) + the allocation
@@ -18,7 +26,7 @@ feedback at 100 Hz) for ``--steps`` MPC samples and reports:
   between samples and the diagnostics.
 
 Wall times include waiting for the CPU when other processes load the machine;
-the extras ``mpc_solve_cpu_*`` give the solving thread's CPU time and
+the extras ``*_cpu_*`` give the solving thread's CPU time and
 ``load_average_1min_before`` the load, so a run on a busy machine can be
 read. Each figure is printed next to its target; ``--json FILE`` writes
 ``{"figures": {name: {"value", "unit", "target"}}, "seed": ..., ...}``.
@@ -39,7 +47,7 @@ import numpy as np
 from mavts_controller import algorithm_output
 from mavts_controller.airframe import load_airframe
 from mavts_controller.algorithm import TubeMpcController
-from mavts_controller.mpc.configure import mpc_config
+from mavts_controller.mpc.configure import CONVERGED_OPTIONS, mpc_config
 from mavts_controller.mpc.types import Obstacle
 from mavts_controller.nominal_sim import NominalSimSettings, paper_scenario, run_closed_loop
 
@@ -47,18 +55,24 @@ TARGETS = {
     "mpc_solve_median_ms": ("ms", "<= 2"),
     "mpc_solve_p99_ms": ("ms", "<= 10"),
     "mpc_solve_max_ms": ("ms", "report"),
-    "mpc_n20_solve_median_ms": ("ms", "report"),
+    "mpc_n20_solve_median_ms": ("ms", "<= 1.5"),
     "feedback_allocation_median_ms": ("ms", "<= 0.2"),
+    "mpc_sqp_iteration_median_ms": ("ms", "<= 0.5"),
+    "mpc_converged_solve_median_ms": ("ms", "<= 2"),
+    "mpc_converged_solve_p99_ms": ("ms", "<= 5"),
+    "mpc_converged_iterations_median": ("-", "report"),
+    "mpc_ipopt_solve_median_ms": ("ms", "report (converged SQP / IPOPT is the headline)"),
 }
 FEEDBACK_STEP_S = 0.01
 """Feedback period of the benchmark run [s] (100 Hz)."""
 
 
-def _controller(config_name: str, seed: int, horizon_steps: int) -> tuple[TubeMpcController, object]:
+def _controller(config_name: str, seed: int, horizon_steps: int,
+                **options: object) -> tuple[TubeMpcController, object]:
     airframe = load_airframe(config_name)
     scenario = paper_scenario(seed)
     # no time budget: the benchmark measures solves, it must not replace slow ones
-    config = replace(mpc_config(airframe, time_budget_s=math.inf), horizon_steps=horizon_steps)
+    config = replace(mpc_config(airframe, time_budget_s=math.inf, **options), horizon_steps=horizon_steps)
     ctrl = TubeMpcController(airframe, [Obstacle(scenario.obstacle_centre_m,
                                                  scenario.obstacle_radius_m)], config)
     return ctrl, scenario
@@ -118,6 +132,75 @@ def _cpu_times_ms(ctrl: TubeMpcController) -> list[float]:
     return cpu
 
 
+class _Shadow:
+    """The NMPC's back end, whose every problem a second back end (IPOPT) also solves, timed apart.
+
+    The loop goes on with the first back end's answers; both solve times [ms, wall] and the
+    first-wrench difference are recorded per sample (the NMPC's own ``solve_time_s`` would
+    include the shadow's).
+    """
+
+    def __init__(self, backend: object, shadow: object, wrench: slice) -> None:
+        self.backend, self.shadow, self.wrench = backend, shadow, wrench
+        self.own_ms: list[float] = []
+        self.own_cpu_ms: list[float] = []
+        self.wall_ms: list[float] = []
+        self.cpu_ms: list[float] = []
+        self.iterations: list[int] = []
+        self.wrench_difference: list[float] = []
+        self.converged: list[bool] = []
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self.backend, name)
+
+    def solve(self, *args: object) -> object:
+        start, start_cpu = time.perf_counter(), time.thread_time()
+        result = self.backend.solve(*args)  # type: ignore[attr-defined]
+        self.own_ms.append(1e3 * (time.perf_counter() - start))
+        self.own_cpu_ms.append(1e3 * (time.thread_time() - start_cpu))
+        self.iterations.append(int(result.iterations))
+        start, start_cpu = time.perf_counter(), time.thread_time()
+        other = self.shadow.solve(*args)  # type: ignore[attr-defined]
+        self.wall_ms.append(1e3 * (time.perf_counter() - start))
+        self.cpu_ms.append(1e3 * (time.thread_time() - start_cpu))
+        self.converged.append(bool(result.converged))
+        self.wrench_difference.append(float(np.max(np.abs(result.w[self.wrench] - other.w[self.wrench]))))
+        return result
+
+
+def _converged_run(config_name: str, seed: int, steps: int, settings: NominalSimSettings) -> tuple[dict, dict]:
+    """The converged SQP closed loop with IPOPT shadowing it: (figures, extras)."""
+    ctrl, scenario = _controller(config_name, seed, 7, **CONVERGED_OPTIONS)
+    ipopt, _ = _controller(config_name, seed, 7, solver="ipopt")
+    first_wrench = ctrl.mpc.layout.u_index(0)
+    shadow = _Shadow(ctrl.mpc.backend, ipopt.mpc.backend, slice(first_wrench.start, first_wrench.start + 6))
+    ctrl.mpc.backend = shadow  # type: ignore[assignment]
+    log = run_closed_loop(ctrl, scenario, steps * 0.1, settings)
+    solves_ms = np.array(shadow.own_ms[1:])  # warm solves: the cold first one is excluded
+    warm_iterations = np.array(shadow.iterations[1:], dtype=float)
+    ipopt_ms = np.array(shadow.wall_ms[1:])
+    figures = {
+        "mpc_sqp_iteration_median_ms": float(np.median(solves_ms / warm_iterations)),
+        "mpc_converged_solve_median_ms": float(np.median(solves_ms)),
+        "mpc_converged_solve_p99_ms": float(np.percentile(solves_ms, 99)),
+        "mpc_converged_iterations_median": float(np.median(warm_iterations)),
+        "mpc_ipopt_solve_median_ms": float(np.median(ipopt_ms)),
+    }
+    converged = np.array(shadow.converged[1:])
+    own_cpu_ms = np.array(shadow.own_cpu_ms[1:])
+    extra = {"converged_solve_cpu_median_ms": float(np.median(own_cpu_ms)),
+             "converged_solve_cpu_p99_ms": float(np.percentile(own_cpu_ms, 99)),
+             "sqp_iteration_cpu_median_ms": float(np.median(own_cpu_ms / warm_iterations)),
+             "ipopt_solve_cpu_median_ms": float(np.median(shadow.cpu_ms[1:])),"ipopt_over_converged_sqp_median": float(np.median(ipopt_ms) / np.median(solves_ms)),
+             "converged_fraction": float(np.mean(converged)),
+             "converged_first_wrench_vs_ipopt_max": float(np.max(np.array(shadow.wrench_difference[1:])[converged]))
+             if converged.any() else float("nan"),
+             "converged_final_position_error_m": log.final_position_error_m,
+             "converged_final_angle_rad": log.final_angle_rad,
+             "converged_fallbacks": int(sum(f != "none" for f in log.fallback[::10]))}
+    return figures, extra
+
+
 def run(config_name: str, seed: int, steps: int, with_n20: bool) -> dict:
     """Run the benchmark; returns the JSON document."""
     duration = steps * 0.1
@@ -145,6 +228,9 @@ def run(config_name: str, seed: int, steps: int, with_n20: bool) -> dict:
              "final_angle_rad": log.final_angle_rad,
              "fallbacks": int(sum(f != "none" for f in log.fallback[::10])),
              "mpc_samples": int(solves_ms.size + 1)}
+    converged_figures, converged_extra = _converged_run(config_name, seed, steps, settings)
+    figures.update(converged_figures)
+    extra.update(converged_extra)
     if with_n20:
         ctrl20, scenario20 = _controller(config_name, seed, 20)
         cpu20 = _cpu_times_ms(ctrl20)

@@ -14,8 +14,10 @@ so that no doc disagrees with ``scripts/mavts model``::
     <!-- end generated -->
 
 The kinds are ``model CONFIG KEY...`` (dotted keys of ``model_report``; see
-``model_report.LABELS``) and ``bench FILE`` (a path relative to the repository
-root). ``--check`` writes nothing and exits 1 naming every stale block; without
+``model_report.LABELS``), ``bench FILE`` (a path relative to the repository
+root), ``campaign FILE`` (a campaign's ``summary.json`` kept in the repository:
+every tube per T_a) and ``guarantee CONFIG FILE`` (design, worst-case and measured
+tube side by side; ``guarantee_table``). ``--check`` writes nothing and exits 1 naming every stale block; without
 FILE every ``*.md`` of the repository is visited. The node parameter tables
 have their own generator (``mavts_controller.nodes.node_param_docs``, it needs
 the ROS environment); ``scripts/mavts docs`` runs it too unless ``--no-nodes``.
@@ -31,7 +33,7 @@ import sys
 from pathlib import Path
 from typing import Any, Callable
 
-from mavts_controller.tools import model_report
+from mavts_controller.tools import guarantee_table, model_report
 
 REPO = Path(__file__).resolve().parents[3]
 END = "<!-- end generated -->"
@@ -55,7 +57,9 @@ class Renderer:
     def __init__(self, root: Path = REPO) -> None:
         self.root = root
         self._reports: dict[str, dict[str, Any]] = {}
-        self._kinds: dict[str, Callable[[list[str]], str]] = {"model": self.model, "bench": self.bench}
+        self._kinds: dict[str, Callable[[list[str]], str]] = {"model": self.model, "bench": self.bench,
+                                                              "campaign": self.campaign,
+                                                              "guarantee": self.guarantee}
 
     def render(self, spec: str) -> str:
         """The body for a marker's ``spec`` (``kind args...``); ValueError for a bad spec."""
@@ -77,14 +81,32 @@ class Renderer:
             raise ValueError(str(exc.args[0])) from exc
         return f"{table}\n(`scripts/mavts model --config {config}`; regenerate with `scripts/mavts docs`)\n"
 
+    def _json(self, kind: str, name: str) -> dict[str, Any]:
+        path = self.root / name
+        if not path.is_file():
+            raise ValueError(f"{kind} block: no file {name}")
+        return json.loads(path.read_text())
+
+    def campaign(self, args: list[str]) -> str:
+        """``campaign FILE``: every tube per T_a of a campaign summary."""
+        if len(args) != 1:
+            raise ValueError(f"a campaign block needs 'campaign FILE', got {args}")
+        table = guarantee_table.campaign_table(self._json("campaign", args[0]))
+        return f"{table}\n(from `{args[0]}`; regenerate with `scripts/mavts docs`)\n"
+
+    def guarantee(self, args: list[str]) -> str:
+        """``guarantee CONFIG FILE``: design, worst-case and measured tube of a campaign summary."""
+        if len(args) != 2:
+            raise ValueError(f"a guarantee block needs 'guarantee CONFIG FILE', got {args}")
+        table = guarantee_table.guarantee_table(args[0], self._json("guarantee", args[1]))
+        return f"{table}\n(`scripts/mavts model --config {args[0]}` and `{args[1]}`; regenerate with " \
+               "`scripts/mavts docs`)\n"
+
     def bench(self, args: list[str]) -> str:
         """``bench FILE``: the figures of a benchmark's ``--json`` output."""
         if len(args) != 1:
             raise ValueError(f"a bench block needs 'bench FILE', got {args}")
-        path = self.root / args[0]
-        if not path.is_file():
-            raise ValueError(f"bench block: no file {args[0]}")
-        doc = json.loads(path.read_text())
+        doc = self._json("bench", args[0])
         lines = ["| figure | measured | unit | target |", "| --- | --- | --- | --- |"]
         for name, fig in doc["figures"].items():
             lines.append(f"| `{name}` | {_number(fig['value'])} | {fig.get('unit', '')} | {fig.get('target', '')} |")

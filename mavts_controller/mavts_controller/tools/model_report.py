@@ -13,6 +13,12 @@ the NMPC's weights, as in ``algorithm.TubeMpcController``), so they are the
 numbers the NMPC uses. ``tightened.tilt_cos_band_tube_policy`` is the band of
 the tube module's own policy (``tightening.tilt_margin_fraction``); the NMPC
 uses it only when the airframe's ``mpc.options`` has no ``tilt_margin``.
+
+``tube_worst_case`` is Prop. 2 with the worst-case bounds of Section 5.1.1 (``feasible`` and
+the radii, or the failing condition with its margin and the gain that would satisfy it) and
+``input_tightening`` says how much of U_w the capped (44) leaves and what the exact (44)
+would need (:mod:`mavts_controller.guarantee`); ``--measured-delta-r`` adds a worst-case
+case with a measured Δ_R (e.g. a campaign's per-vehicle p99).
 """
 from __future__ import annotations
 
@@ -25,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from mavts_controller.airframe import build_system_model, load_airframe
+from mavts_controller.guarantee import input_tightening, tube_worst_case
 from mavts_controller.mpc import configure
 from mavts_controller.terminal import terminal_levels
 from mavts_controller.tube import tightened_sets, tube_analysis
@@ -98,15 +105,50 @@ LABELS = {
     "nmpc.sample_s": ("sample time δt", "s"),
     "terminal.eps_r": ("terminal level ε_r (Prop. 3)", ""),
     "terminal.eps_t": ("terminal level ε_t (Prop. 4)", ""),
+    "tube_worst_case.bounds.per_component": ("worst case: uniform bound per component (5.1.1)", ""),
+    "tube_worst_case.bounds.vehicles_t_m_s2": ("worst case: vehicles' d_i,t on the load, n m_i √3 b / m_t", "m/s²"),
+    "tube_worst_case.bounds.vehicles_r_rad_s2": ("worst case: vehicles' d_i,t as load rotation", "rad/s²"),
+    "tube_worst_case.bounds.b_0t_m_s2": ("worst case b_0t = √3 b + vehicles' part", "m/s²"),
+    "tube_worst_case.bounds.b_0r_rad_s2": ("worst case b_0r = √3 b + vehicles' part", "rad/s²"),
+    "tube_worst_case.delta_R": ("worst case: Δ_R of Prop. 1", ""),
+    "tube_worst_case.feasible": ("worst-case tube exists (Prop. 2, Δ_R of Prop. 1)", ""),
+    "tube_worst_case.failing_condition": ("worst case: first failing condition", ""),
+    "tube_worst_case.margin": ("worst case: its margin (negative: fails by)", ""),
+    "tube_worst_case.cases.configured_delta_R.feasible": ("worst-case bounds, configured Δ_R: tube exists", ""),
+    "tube_worst_case.cases.configured_delta_R.failing_condition": ("… first failing condition", ""),
+    "tube_worst_case.cases.configured_delta_R.margin": ("… its margin", ""),
+    "tube_worst_case.cases.configured_delta_R.needed.k2_min": ("… k2 that would satisfy it", "N m s"),
+    "tube_worst_case.cases.configured_delta_R.needed.b_r_max_rad_s2": ("… or largest b_r with k2 as is", "rad/s²"),
+    "tube_worst_case.cases.configured_delta_R.k2_min_all_conditions": ("… k2 for which every condition holds",
+                                                                        "N m s"),
+    "input_tightening.complete": ("(44) taken off in full", ""),
+    "input_tightening.exact_empty": ("exact (44) empty", ""),
+    "input_tightening.delta_F_N": ("Δ_F to take off S5", "N"),
+    "input_tightening.force_room_N": ("room in S5: min(F_m,h, F_m,z)", "N"),
+    "input_tightening.delta_tau_Nm": ("Δ_τ to take off S7", "N m"),
+    "input_tightening.torque_room_Nm": ("room in S7: τ_m", "N m"),
+    "input_tightening.force_taken_N": ("force taken off (capped)", "N"),
+    "input_tightening.torque_taken_Nm": ("torque taken off (capped)", "N m"),
+    "input_tightening.remaining_fraction_force": ("volume fraction of S5 the capped S̄5 keeps", ""),
+    "input_tightening.remaining_fraction_torque": ("volume fraction of S7 the capped S̄7 keeps", ""),
+    "input_tightening.W_max_these_gains_m_s2": ("exact (44) non-empty needs W ≤ (k3, k4 as is)", "m/s²"),
+    "input_tightening.delta_F_lower_bound_any_k3_k4_N": ("Δ_F ≥ m_t W for any k3, k4", "N"),
+    "input_tightening.W_max_any_k3_k4_m_s2": ("exact (44) non-empty needs W ≤ (any k3, k4)", "m/s²"),
+    "input_tightening.F_m_z_needed_N": ("… or an S5 with F_m,z, F_m,h ≥", "N"),
+    "input_tightening.torque_scale_needed": ("… and Δ_τ scaled by", ""),
 }
 JSON_KEYS = (
     "m_t_kg", "M_t_kg_m2", "w_c_m", "vehicle_positions_m", "l_m", "B", "T_m_N", "L_c",
     "F_m_h_N", "F_m_z_N", "tau_m_Nm", "L1", "L2", "L3", "omega_max_rad_s", "tube", "nmpc", "terminal",
+    "tube_worst_case", "input_tightening",
 )
 
 
-def build_report(config: str) -> dict[str, Any]:
-    """All derived quantities of an airframe as a JSON-ready dict."""
+def build_report(config: str, measured_delta_R: float | None = None) -> dict[str, Any]:
+    """All derived quantities of an airframe as a JSON-ready dict.
+
+    ``measured_delta_R`` adds the worst-case tube with that Δ_R (``tube_worst_case.cases``).
+    """
     af = load_airframe(config)
     model = build_system_model(af)
     ws = admissible_wrench_set(model, af)
@@ -186,6 +228,8 @@ def build_report(config: str) -> dict[str, Any]:
             "sample_s": af.mpc.sample_s,
         },
         "terminal": {"eps_r": cons.eps_r, "eps_t": cons.eps_t},
+        "tube_worst_case": tube_worst_case(model, af, ws, d.delta_R_prop1, measured_delta_R),
+        "input_tightening": input_tightening(model, ws, ta, tight),
         # The paper's numbers belong to its six-vehicle airframe only.
         "paper": (
             dict(PAPER_VALUES, tau_m_of_paper_S5_in_our_check_Nm=paper_set_tau)
@@ -253,6 +297,17 @@ def print_report(rep: dict[str, Any], out: Any = None) -> None:
         w(f"{k:38s} {_fmt(v):>16s} {_fmt(paper_value(rep, k)):>12s}\n")
     w("(nmpc.tilt_cos_band is the band the NMPC imposes on the nominal; tightened.tilt_cos_band_tube_policy is "
       "the tube module's tilt_margin_fraction policy, used only without mpc.options.tilt_margin)\n")
+    worst = rep["tube_worst_case"]
+    for name, case in worst["cases"].items():
+        w(f"tube_worst_case {name} (Delta_R {case['delta_R']:.4g}, b_0t {case['b_0t_m_s2']:.4g}, "
+          f"b_0r {case['b_0r_rad_s2']:.4g}): "
+          + (", ".join(f"{k} {v:.4g}" for k, v in case["radii"].items()) if case["feasible"] else
+             f"infeasible: {case['failing_condition']} margin {case['margin']:.4g}, needs {case['needed']}") + "\n")
+    it = rep["input_tightening"]
+    w(f"input_tightening: complete {it['complete']}, exact (44) empty {it['exact_empty']} (Delta_F "
+      f"{it['delta_F_N']:.4g} N vs room {it['force_room_N']:.4g} N, Delta_tau {it['delta_tau_Nm']:.4g} vs "
+      f"{it['torque_room_Nm']:.4g} N m); capped sets keep {it['remaining_fraction_force']:.3g} of S5, "
+      f"{it['remaining_fraction_torque']:.3g} of S7 (volume)\n")
     if "tau_m_of_paper_S5_in_our_check_Nm" in paper:
         w(f"(the paper's S5 (35 N, 42 N, centre m_t g) admits tau_m <= "
           f"{paper['tau_m_of_paper_S5_in_our_check_Nm']:.4g} N m by our support-function check; paper 15.2)\n")
@@ -309,9 +364,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", metavar="FILE", help="also write the numbers as JSON")
     parser.add_argument("--markdown", action="store_true", help="print the figures as a Markdown table instead")
     parser.add_argument("--failed-vehicle", metavar="K", help="also the sets left when vehicle K (or 'all') fails")
+    parser.add_argument("--measured-delta-r", type=float, metavar="DR",
+                        help="also the worst-case tube with this measured Delta_R (e.g. a campaign's p99)")
     args = parser.parse_args(argv)
     try:
-        rep = build_report(args.config)
+        if args.measured_delta_r is not None and not 0.0 <= args.measured_delta_r < 2.0:
+            raise ValueError(f"--measured-delta-r = {args.measured_delta_r} must be in [0, 2)")
+        rep = build_report(args.config, args.measured_delta_r)
         if args.failed_vehicle is not None:
             from mavts_controller.tools import vehicle_loss_report
             rep["vehicle_loss"] = vehicle_loss_report.build(args.config, args.failed_vehicle)

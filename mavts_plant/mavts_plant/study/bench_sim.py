@@ -26,6 +26,9 @@ import numpy as np
 CAMPAIGN_TRIALS = 250
 CAMPAIGN_WORKERS = 2
 TARGET_RTF = 20.0
+"""Real-time factor the plant alone must reach."""
+TARGET_SIM_RTF = 50.0
+"""Real-time factor of the closed loop (controller, NMPC and plant) on the paper scenario."""
 TARGET_CAMPAIGN_S = 600.0
 PLANT_BENCH_SIM_S = 20.0
 PAPER_TRIAL_DURATION_S = 20.0
@@ -100,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
         # A trial of the paper's campaign lasts 20 s; scale this run's wall time to it.
         trial_s = float(m["wall_time_s"]) * PAPER_TRIAL_DURATION_S / m["simulated_s"]
         figures["sim_real_time_factor"] = {"value": float(m["real_time_factor"]), "unit": "-",
-                                           "target": f">= {TARGET_RTF:g} ({args.controller}, {args.scenario})"}
+                                           "target": f">= {TARGET_SIM_RTF:g} ({args.controller}, {args.scenario})"}
         figures["trial_20s_wall_time_s"] = {"value": trial_s, "unit": "s",
                                         "target": f"<= {TARGET_CAMPAIGN_S * CAMPAIGN_WORKERS / CAMPAIGN_TRIALS:.1f}"}
         figures["campaign_250_trials_estimate_s"] = {

@@ -1,18 +1,23 @@
-"""``scripts/mavts campaign``: the paper's Monte-Carlo study (Section 5.1.2), in parallel.
+"""``scripts/mavts campaign``: the paper's Monte-Carlo study (Section 5.1.2) and sweeps, on Dask distributed.
 
-For every actuator time constant T_a, ``--trials`` runs with seeds ``seed_base + j``
-(the same seeds for every T_a, so the T_a columns differ only by T_a). Workers are
-``multiprocessing`` processes started with ``spawn`` (safe with CasADi and threads);
-each keeps its built plant between trials. Per-trial metrics go to
-``DIR/trials/*.json``; ``DIR/summary.json`` (rows per T_a) is written last, atomically.
+For every actuator time constant T_a and every combination of ``--set NAME=v1,v2,...``
+values, ``--trials`` runs with seeds ``seed_base + j`` (the same seeds everywhere, so the
+rows differ only by what is swept). The trials run on a Dask ``LocalCluster`` of
+``--workers`` processes, or on an existing cluster (``--scheduler tcp://HOST:PORT``).
+Each finished trial is written at once, atomically, to ``DIR/trials/<trial id>.json``; a
+re-run with the same arguments skips those and runs the rest (the arguments are pinned in
+``DIR/campaign.json``; other arguments into the same DIR are refused). Last come
+``DIR/trials.parquet`` (a row per trial, every scalar metric) and ``DIR/summary.json``
+(a row per T_a and swept values; ``complete`` false and the count of missing trials after
+Ctrl-C, exit 130).
 
-``--sweep START:STOP:STEP`` adds T_a values beyond the list, in increasing order,
-and stops at the first T_a at which not every trial is stable (stability first lost).
+``--sweep START:STOP:STEP`` adds T_a values beyond the list, in increasing order, and
+stops at the first T_a at which not every trial is stable (stability first lost).
 """
 from __future__ import annotations
 
 import argparse
-import multiprocessing as mp
+import json
 import os
 import sys
 import time
@@ -21,11 +26,19 @@ from typing import Any
 
 import numpy as np
 
-from mavts_plant.study.sim_cli import EXIT_BAD_INPUT, add_common_arguments, load_inputs, write_json_atomic
+from mavts_plant.study import campaign_cluster as cc
+from mavts_plant.study import campaign_spec as spec
+from mavts_plant.study.atomic_files import write_json_atomic
+from mavts_plant.study.campaign_progress import Progress
+from mavts_plant.study.campaign_results import TRIALS_TABLE, flatten, format_table, summarise, write_trials_table
+from mavts_plant.study.campaign_worker import TrialTask
+from mavts_plant.study.controllers import ControllerUnavailable
+from mavts_plant.study.sim_cli import add_common_arguments, input_error
 
 PAPER_ACTUATOR_TAUS_S = (0.021, 0.041, 0.051, 0.061, 0.07)
 SUMMARY_FILE = "summary.json"
-_WORKER_PLANTS: dict = {}
+EXIT_CLUSTER = 1
+EXIT_INTERRUPTED = 130
 
 
 def parse_taus(text: str) -> list[float]:
@@ -48,194 +61,223 @@ def parse_sweep(text: str) -> list[float]:
     return [round(x, 6) for x in np.arange(start, stop + 0.5 * step, step)]
 
 
-def run_trial(task: tuple[str, str, str, float, int, bool]) -> dict[str, Any]:
-    """Worker: one run, returns its metrics (or an ``error`` entry). Top-level, so spawn can pickle it."""
-    config, scenario_name, controller, tau, seed, compile_plant = task
-    from mavts_plant.study.metrics import compute_metrics
-    from mavts_plant.study.simulator import SimulationSettings, simulate
+class Campaign:
+    """The planned trials of one campaign in ``out_dir`` and the ones finished so far."""
 
-    try:
-        airframe, scenario = load_inputs(config, scenario_name)
-        settings = SimulationSettings(controller=controller, seed=seed, actuator_time_constant_s=tau,
-                                      compile_plant=compile_plant)
-        result = simulate(airframe, scenario, settings, plant_cache=_WORKER_PLANTS)
-        return compute_metrics(result)
-    except Exception as exc:  # a crashing trial is a result (unstable), not the end of the campaign
-        return {"seed": seed, "actuator_time_constant_s": tau, "controller": controller, "stable": False,
-                "constraints_fulfilled": False, "error": f"{type(exc).__name__}: {exc}"}
+    def __init__(self, args: argparse.Namespace, combos: list[spec.Combination], sweeps: list[spec.Sweep]) -> None:
+        self.args, self.combos, self.sweeps = args, combos, sweeps
+        self.trials_dir = args.out / "trials"
+        self.done: dict[str, dict[str, Any]] = {}
+        self.planned: list[spec.Trial] = []
 
+    def trials_at(self, tau: float) -> list[spec.Trial]:
+        return [spec.Trial(tau, combo, self.args.seed_base + j) for combo in self.combos
+                for j in range(self.args.trials)]
 
-def _worst(values: list, fn) -> float | None:
-    vals = [v for v in values if v is not None and np.isfinite(v)]
-    return float(fn(vals)) if vals else None
+    def load_done(self) -> None:
+        """The trials already written by an earlier run of this campaign."""
+        for path in self.trials_dir.glob("*.json"):
+            record = json.loads(path.read_text())
+            self.done[record["trial_id"]] = record
 
+    def task(self, trial: spec.Trial) -> TrialTask:
+        combo, a = trial.combination, self.args
+        return TrialTask(trial.trial_id, a.config, a.scenario, combo.airframe_data, combo.scenario_data,
+                         (spec.document_digest(combo.airframe_data), spec.document_digest(combo.scenario_data)),
+                         a.controller, trial.actuator_time_constant_s, trial.seed, not a.no_compile, a.fc_law,
+                         str(a.mcap_failures.resolve()) if a.mcap_failures else "")
 
-def summarise(tau: float, trials: list[dict[str, Any]]) -> dict[str, Any]:
-    """One row of ``summary.json`` from the metrics of all trials at ``tau``."""
-    ok = [m for m in trials if "error" not in m]
-    row = {
-        "actuator_time_constant_s": tau,
-        "trials": len(trials),
-        "stable": int(sum(bool(m.get("stable")) for m in trials)),
-        "constraints_fulfilled": int(sum(bool(m.get("constraints_fulfilled")) for m in trials)),
-        "stable_and_fulfilled": int(sum(bool(m.get("stable")) and bool(m.get("constraints_fulfilled"))
-                                        for m in trials)),
-        "errors": int(len(trials) - len(ok)),
-        "worst_min_obstacle_clearance_m": _worst([m["min_obstacle_clearance_m"] for m in ok], min),
-        "worst_max_tube_excursion_ratio": _worst([m["max_tube_excursion_ratio"] for m in ok], max),
-        "worst_final_position_error_m": _worst([m["final_position_error_m"] for m in ok], max),
-        "worst_final_attitude_error_rad": _worst([m["final_attitude_error_rad"] for m in ok], max),
-        "worst_position_overshoot_m": _worst([m["position_overshoot_m"] for m in ok], max),
-        "worst_margins": {name: _worst([m["constraints"][name]["min_margin"] for m in ok], min)
-                          for name in ("load_tilt", "joint_range", "thrust", "angular_rate")},
-        "mpc_median_solve_ms": _worst([m["mpc"]["median_solve_ms"] for m in ok], np.median),
-        "mpc_worst_p99_solve_ms": _worst([m["mpc"]["p99_solve_ms"] for m in ok], max),
-        "mpc_worst_max_solve_ms": _worst([m["mpc"]["max_solve_ms"] for m in ok], max),
-        "mpc_failures": int(sum(m["mpc"]["failures"] for m in ok)),
-        "mpc_fallbacks": int(sum(m["mpc"]["fallbacks"] for m in ok)),
-        "unstable_seeds": sorted(int(m["seed"]) for m in trials if not m.get("stable")),
-        "attitude_tracking": _worst_tracking(ok),
-    }
-    return row
+    def run(self, client: Any, tau_values: list[float], progress: Progress) -> None:
+        """Run the missing trials at these T_a values; each is written the moment it arrives."""
+        trials = [t for tau in tau_values for t in self.trials_at(tau)]
+        self.planned += trials
+        todo = [self.task(t) for t in trials if t.trial_id not in self.done]
+        progress.plan(len(trials), [self.done[t.trial_id]["metrics"] for t in trials if t.trial_id in self.done])
+        by_id = {t.trial_id: t for t in trials}
 
+        def record(task: TrialTask, result: dict[str, Any]) -> None:
+            trial = by_id[task.trial_id]
+            entry = {"trial_id": task.trial_id, "set": dict(trial.combination.values), **result}
+            write_json_atomic(self.trials_dir / f"{task.trial_id}.json", entry)
+            self.done[task.trial_id] = entry
+            progress.update(entry["metrics"])
+        cc.run_tasks(client, todo, record)
 
-def _worst_tracking(trials: list[dict[str, Any]]) -> dict[str, float | None] | None:
-    """Worst Lemma 3 figures over the trials (max of each; see ``metrics.attitude_tracking``)."""
-    tracked = [m["attitude_tracking"] for m in trials if m.get("attitude_tracking")]
-    if not tracked:
-        return None
-    keys = ("delta_R_p99", "delta_R_max", "force_error_window_max_N", "torque_error_window_max_Nm",
-            "delta_R_equivalent_force", "delta_R_equivalent_torque")
-    worst = {f"worst_{k}": _worst([t.get(k) for t in tracked], max) for k in keys}
-    worst["delta_R_configured"] = tracked[0].get("delta_R_configured")
-    return worst
+    def rows(self, tau_values: list[float]) -> list[dict[str, Any]]:
+        rows = []
+        for tau in tau_values:
+            for combo in self.combos:
+                metrics = [self.done[t.trial_id]["metrics"] for t in self.trials_at(tau)
+                           if t.combination == combo and t.trial_id in self.done]
+                key: dict[str, Any] = {"actuator_time_constant_s": tau}
+                if combo.values:
+                    key["set"] = dict(combo.values)
+                rows.append(summarise(key, sorted(metrics, key=lambda m: m["seed"])))
+        return rows
 
-
-def format_table(rows: list[dict[str, Any]]) -> str:
-    def f(x, fmt):
-        return "n/a" if x is None else format(x, fmt)
-    head = (f"{'T_a [s]':>8} {'trials':>6} {'stable':>6} {'constr.':>7} {'clear. [m]':>10} {'tube':>6} "
-            f"{'|p-pd| [m]':>10} {'|e_R| [rad]':>11} {'MPC med/p99/max [ms]':>22} {'Delta_R p99':>11}")
-    lines = [head, "-" * len(head)]
-    for r in rows:
-        mpc = f"{f(r['mpc_median_solve_ms'], '.1f')}/{f(r['mpc_worst_p99_solve_ms'], '.1f')}/" \
-              f"{f(r['mpc_worst_max_solve_ms'], '.1f')}"
-        lines.append(f"{r['actuator_time_constant_s']:>8.3f} {r['trials']:>6} {r['stable']:>6} "
-                     f"{r['constraints_fulfilled']:>7} {f(r['worst_min_obstacle_clearance_m'], '10.3f'):>10} "
-                     f"{f(r['worst_max_tube_excursion_ratio'], '6.2f'):>6} "
-                     f"{f(r['worst_final_position_error_m'], '10.3f'):>10} "
-                     f"{f(r['worst_final_attitude_error_rad'], '11.3f'):>11} {mpc:>22} "
-                     f"{f((r.get('attitude_tracking') or {}).get('worst_delta_R_p99'), '11.3f'):>11}")
-    return "\n".join(lines)
+    def table_records(self) -> list[dict[str, Any]]:
+        records = []
+        for trial in self.planned:
+            entry = self.done.get(trial.trial_id)
+            if entry is not None:
+                records.append({"trial_id": entry["trial_id"], **flatten({"set": entry["set"]}),
+                                "worker": entry.get("worker"), "worker_host": entry.get("worker_host"),
+                                "elapsed_s": entry.get("elapsed_s"),
+                                **flatten(entry["metrics"])})
+        return records
 
 
-def _progress(done: int, total: int, t0: float) -> None:
-    elapsed = time.perf_counter() - t0
-    eta = elapsed / done * (total - done) if done else float("nan")
-    bar = "#" * int(30 * done / total)
-    sys.stderr.write(f"\rcampaign [{bar:<30}] {done}/{total} trials, {elapsed:6.0f} s elapsed, ETA {eta:5.0f} s")
-    sys.stderr.flush()
+def _first_unstable(rows: list[dict[str, Any]]) -> float | None:
+    return next((r["actuator_time_constant_s"] for r in rows if r["stable"] < r["trials"]), None)
 
 
-def run_campaign(config: str, scenario: str, controller: str, taus: list[float], trials: int, workers: int,
-                 seed_base: int, compile_plant: bool, out_dir: Path | None, quiet: bool = False,
-                 stop_when_unstable: bool = False) -> tuple[list[dict[str, Any]], dict[float, list[dict]]]:
-    """Run all trials; returns (rows, metrics by T_a). ``stop_when_unstable`` implements the sweep."""
-    ctx = mp.get_context("spawn")
-    rows: list[dict[str, Any]] = []
-    by_tau: dict[float, list[dict]] = {}
-    total = trials * len(taus)
-    done, t0 = 0, time.perf_counter()
-    with ctx.Pool(processes=workers) as pool:
-        for tau in taus:
-            tasks = [(config, scenario, controller, tau, seed_base + j, compile_plant) for j in range(trials)]
-            results = []
-            for m in pool.imap_unordered(run_trial, tasks):
-                results.append(m)
-                done += 1
-                if out_dir is not None:
-                    write_json_atomic(out_dir / "trials" / f"Ta_{tau:.3f}_seed_{int(m['seed']):05d}.json", m)
-                if not quiet:
-                    _progress(done, total, t0)
-            results.sort(key=lambda m: m["seed"])
-            by_tau[tau] = results
-            rows.append(summarise(tau, results))
-            if stop_when_unstable and rows[-1]["stable"] < trials:
-                break
-    if not quiet:
-        sys.stderr.write("\n")
-    return rows, by_tau
-
-
-def main(argv: list[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mavts campaign", description=__doc__.splitlines()[0])
     add_common_arguments(parser)
     parser.add_argument("--controller", choices=("tube_mpc", "baseline"), default="tube_mpc")
-    parser.add_argument("--trials", type=int, default=50, help="trials per T_a (paper: 50)")
+    parser.add_argument("--trials", type=int, default=50, help="trials per T_a and --set combination (paper: 50)")
     parser.add_argument("--actuator-tau", default=",".join(str(t) for t in PAPER_ACTUATOR_TAUS_S),
                         help="comma-separated T_a values [s] (paper: 0.021,0.041,0.051,0.061,0.07)")
     parser.add_argument("--sweep", default=None, metavar="START:STOP:STEP",
                         help="after the list, increase T_a until stability is first lost")
-    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--set", action="append", default=[], metavar="NAME=v1,v2,...", dest="sets",
+                        help="sweep a scenario or airframe value by its YAML path (repeatable), "
+                             "e.g. disturbance.load_m_s2=0.5,1,2 or load.mass_kg=4.5,5,5.5")
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                        help="local worker processes (default: one per core)")
+    parser.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                        help="run on this existing Dask scheduler instead of a local cluster")
+    parser.add_argument("--connect-timeout", type=float, default=cc.DEFAULT_CONNECT_TIMEOUT_S, metavar="S",
+                        help=f"bound on reaching the scheduler, its first worker and every worker's probe "
+                             f"(default {cc.DEFAULT_CONNECT_TIMEOUT_S:g} s)")
     parser.add_argument("--seed-base", type=int, default=0, help="trial j uses seed seed_base + j")
     parser.add_argument("--out", required=True, type=Path, metavar="DIR")
-    args = parser.parse_args(argv)
-    try:
-        if args.trials < 1:
-            raise ValueError(f"--trials = {args.trials} must be >= 1")
-        if args.workers < 1:
-            raise ValueError(f"--workers = {args.workers} must be >= 1")
-        if args.seed_base < 0:
-            raise ValueError(f"--seed-base = {args.seed_base} must be >= 0")
-        taus = parse_taus(args.actuator_tau)
-        sweep = parse_sweep(args.sweep) if args.sweep else []
-        _airframe, scenario = load_inputs(args.config, args.scenario)
-        for j in range(args.trials):  # every start must be admissible before anything runs
-            scenario.realise(args.seed_base + j)
-        if args.out.exists() and not args.out.is_dir():
-            raise ValueError(f"--out {args.out} exists and is not a directory")
-    except ValueError as exc:
-        print(f"mavts campaign: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+    parser.add_argument("--mcap-failures", type=Path, default=None, metavar="DIR",
+                        help="keep the 3D replay (Foxglove MCAP) of every trial that fails a constraint in DIR "
+                             "(a directory every worker can write: shared storage on a cluster)")
+    return parser
 
-    (args.out / "trials").mkdir(parents=True, exist_ok=True)
+
+def validate(args: argparse.Namespace) -> tuple[list[float], list[float], list[spec.Sweep], list[spec.Combination],
+                                                cc.ClusterOptions, dict[str, Any]]:
+    """Everything checked before anything runs; ValueError (bad input) or ControllerUnavailable."""
+    from mavts_plant.study.controllers import build_controller, check_start_and_goal
+
+    if args.trials < 1:
+        raise ValueError(f"--trials = {args.trials} must be >= 1")
+    if args.seed_base < 0:
+        raise ValueError(f"--seed-base = {args.seed_base} must be >= 0")
+    options = cc.ClusterOptions(args.scheduler, args.workers, args.connect_timeout)
+    taus = parse_taus(args.actuator_tau)
+    sweep = parse_sweep(args.sweep) if args.sweep else []
+    airframe_data = spec.load_document("airframe", args.config)
+    scenario_data = spec.load_document("scenario", args.scenario)
+    sweeps = [spec.parse_set(text, airframe_data, scenario_data) for text in args.sets]
+    combos = spec.combinations(airframe_data, scenario_data, sweeps)
+    for combo in combos:
+        where = ", ".join(f"{n}={v!r}" for n, v in combo.values)
+        try:
+            airframe, scenario = spec.build_inputs(combo.airframe_data, combo.scenario_data, args.config, args.scenario)
+            for j in range(args.trials):  # every start must be admissible before anything runs
+                realised = scenario.realise(args.seed_base + j)
+            check_start_and_goal(build_controller(args.controller, airframe, realised), realised)
+        except ValueError as exc:
+            raise ValueError(f"--set {where}: {exc}" if where else str(exc)) from None
+    if args.out.exists() and not args.out.is_dir():
+        raise ValueError(f"--out {args.out} exists and is not a directory")
+    arguments = {"config": args.config, "scenario": args.scenario, "controller": args.controller,
+                 "actuator_taus_s": taus, "sweep": args.sweep, "trials": args.trials, "seed_base": args.seed_base,
+                 "set": [[s.name, list(s.values)] for s in sweeps], "compile_plant": not args.no_compile,
+                 "fc_law": args.fc_law}
+    return taus, sweep, sweeps, combos, options, spec.manifest(arguments, airframe_data, scenario_data)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        taus, sweep, sweeps, combos, options, pinned = validate(args)
+        resuming = args.out.is_dir() and spec.check_manifest(args.out, pinned)
+    except (ValueError, ControllerUnavailable) as exc:
+        return input_error("mavts campaign", exc)
+
+    campaign = Campaign(args, combos, sweeps)
+    campaign.trials_dir.mkdir(parents=True, exist_ok=True)
     (args.out / SUMMARY_FILE).unlink(missing_ok=True)
+    if not resuming:
+        write_json_atomic(args.out / spec.MANIFEST_FILE, pinned)
+    campaign.load_done()
     wall0 = time.perf_counter()
-    compile_plant = not args.no_compile
-    if compile_plant:
-        _warm_plant_cache(args.config, args.scenario, taus + sweep)
-    rows, _ = run_campaign(args.config, args.scenario, args.controller, taus, args.trials, args.workers,
-                           args.seed_base, compile_plant, args.out, args.quiet)
-    sweep_rows: list[dict] = []
-    first_unstable = next((r["actuator_time_constant_s"] for r in rows if r["stable"] < r["trials"]), None)
-    if sweep and first_unstable is None:
-        extra = [t for t in sweep if t > max(taus)]
-        sweep_rows, _ = run_campaign(args.config, args.scenario, args.controller, extra, args.trials, args.workers,
-                                     args.seed_base, compile_plant, args.out, args.quiet, stop_when_unstable=True)
-        first_unstable = next((r["actuator_time_constant_s"] for r in sweep_rows if r["stable"] < r["trials"]), None)
-    summary = {"config": args.config, "scenario": args.scenario, "controller": args.controller,
-               "trials_per_tau": args.trials, "seeds": [args.seed_base, args.seed_base + args.trials - 1],
-               "workers": args.workers, "rows": rows, "sweep_rows": sweep_rows,
-               "first_unstable_actuator_time_constant_s": first_unstable,
-               "paper_first_unstable_actuator_time_constant_s": "> 0.07",
-               "wall_time_s": time.perf_counter() - wall0}
-    write_json_atomic(args.out / SUMMARY_FILE, summary)
-    print(format_table(rows + sweep_rows))
-    print(f"stability first lost at T_a = {first_unstable} s (paper: above 0.07 s); "
-          f"wall time {summary['wall_time_s']:.0f} s")
+    run_taus, state, error = list(taus), "complete", None
+    progress = Progress(quiet=args.quiet)
+    try:
+        if not args.no_compile:
+            _warm_plant_cache(combos, args, taus)
+        with cc.open_client(options) as client:
+            cc.check_workers(client, options.connect_timeout_s)
+            progress.attach(client, cc.Throttle(lambda: cc.busy_workers(client), 1.0))
+            campaign.run(client, taus, progress)
+            if sweep and _first_unstable(campaign.rows(taus)) is None:
+                for tau in (t for t in sweep if t > max(taus)):
+                    run_taus.append(tau)
+                    campaign.run(client, [tau], progress)
+                    if _first_unstable(campaign.rows([tau])) is not None:
+                        break
+    except KeyboardInterrupt:
+        state = "interrupted"
+    except cc.ClusterError as exc:
+        state, error = "cluster_error", str(exc)
+    finally:
+        progress.close()
+    summary = _write_results(args, campaign, taus, run_taus, sweeps, state, error, time.perf_counter() - wall0)
+    if error is not None:
+        print(f"mavts campaign: error: {error}", file=sys.stderr)
+        return EXIT_CLUSTER
+    print(format_table(summary["rows"] + summary["sweep_rows"], tuple(s.name for s in sweeps)))
+    if state == "interrupted":
+        print(f"campaign interrupted: {summary['trials_missing']} of {summary['trials_planned']} trials missing; "
+              f"the same command finishes it", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    print(f"stability first lost at T_a = {summary['first_unstable_actuator_time_constant_s']} s "
+          f"(paper: above 0.07 s); wall time {summary['wall_time_s']:.0f} s")
     return 0
 
 
-def _warm_plant_cache(config: str, scenario_name: str, taus: list[float]) -> None:
-    """Compile the plant library once in the parent, so workers only load the cached .so.
+def _write_results(args: argparse.Namespace, campaign: Campaign, taus: list[float], run_taus: list[float],
+                   sweeps: list[spec.Sweep], state: str, error: str | None, wall_s: float) -> dict[str, Any]:
+    """``trials.parquet`` and, last, ``summary.json`` from every trial written so far."""
+    if not campaign.planned:  # stopped before the first submission: the main phase is the plan
+        campaign.planned = [t for tau in taus for t in campaign.trials_at(tau)]
+    write_trials_table(args.out / TRIALS_TABLE, campaign.table_records())
+    rows, sweep_rows = campaign.rows(taus), campaign.rows(run_taus[len(taus):])
+    missing = sum(t.trial_id not in campaign.done for t in campaign.planned)
+    summary = {"config": args.config, "scenario": args.scenario, "controller": args.controller,
+               "trials_per_tau": args.trials, "seeds": [args.seed_base, args.seed_base + args.trials - 1],
+               "set": {s.name: list(s.values) for s in sweeps},
+               "cluster": args.scheduler or f"LocalCluster({args.workers} workers)",
+               "complete": state == "complete" and missing == 0, "state": state, "error": error,
+               "trials_planned": len(campaign.planned), "trials_done": len(campaign.planned) - missing,
+               "trials_missing": missing,
+               "trials_failed": sum("error" in campaign.done[t.trial_id]["metrics"] for t in campaign.planned
+                                    if t.trial_id in campaign.done),
+               "rows": rows, "sweep_rows": sweep_rows,
+               "first_unstable_actuator_time_constant_s": _first_unstable(rows + sweep_rows),
+               "paper_first_unstable_actuator_time_constant_s": "> 0.07",
+               "wall_time_s": wall_s}
+    write_json_atomic(args.out / SUMMARY_FILE, summary)
+    return summary
 
-    T_a is an input of the compiled Function, so one build serves every T_a; doing it here
-    keeps N workers from compiling the same library at the same time.
+
+def _warm_plant_cache(combos: list[spec.Combination], args: argparse.Namespace, taus: list[float]) -> None:
+    """Compile the plant library once here, so local workers (and remote ones sharing
+    ``MAVTS_CACHE_DIR``) only load the cached .so instead of all compiling it at once.
+
+    T_a is an input of the compiled Function, so one build per document combination serves every T_a.
     """
     from mavts_plant.study.simulator import SimulationSettings, build_plant
 
-    airframe, scenario = load_inputs(config, scenario_name)
-    build_plant(airframe, scenario, SimulationSettings(actuator_time_constant_s=taus[0], compile_plant=True))
+    for combo in combos:
+        airframe, scenario = spec.build_inputs(combo.airframe_data, combo.scenario_data, args.config, args.scenario)
+        build_plant(airframe, scenario, SimulationSettings(actuator_time_constant_s=taus[0], compile_plant=True))
 
 
 if __name__ == "__main__":

@@ -52,13 +52,14 @@ def airframe_for_scenario(airframe: Any, realised: RealisedScenario) -> Any:
 
     The scenario file is where the tilt band (PAPER-NOTES 1), the joint range L_c and
     the rate bound of a study are stated; the controller must see the same numbers
-    the monitors check. Same conversion as the HIL controller node's (its wrench set
+    the monitors check (or, with ``constraints.controller_tilt_cos``, a band inside the
+    monitored one). Same conversion as the HIL controller node's (its wrench set
     is chosen for the scenario's band too).
     """
     from mavts_controller.controller_setup import airframe_with_state_limits
 
     cons = realised.scenario.constraints
-    return airframe_with_state_limits(airframe, cons.load_tilt_cos, cons.angular_rate_max_rad_s,
+    return airframe_with_state_limits(airframe, cons.controlled_tilt_cos, cons.angular_rate_max_rad_s,
                                       cons.joint_cos_min)
 
 
@@ -80,5 +81,5 @@ def check_start_and_goal(controller: Any, realised: RealisedScenario) -> None:
     # untightened band (Algorithm 1's initialisation), so the same is done here.
     cons = realised.scenario.constraints
     check(LoadState(realised.initial_position_m, realised.initial_rotation, zero, zero), "initial",
-          tuple(cons.load_tilt_cos), cons.angular_rate_max_rad_s)
+          tuple(cons.controlled_tilt_cos), cons.angular_rate_max_rad_s)
     check(LoadState(realised.goal_position_m, realised.goal_rotation, zero, zero), "goal")

@@ -8,6 +8,12 @@ Definitions (docs/plant_model.md, "Metrics"):
   tolerances c1 (0.15 m) and c2 (0.1 rad) of Problem 1.
 * ``min_obstacle_clearance_m``: min over time and obstacles of ||p0 - c|| - r (negative inside).
 * ``max_tube_excursion_ratio``: max of ||p0 - p_bar|| / position-tube radius (null without a tube).
+* the other tubes of (41) and the input side of Remark 2 (:func:`tube_excursions`; null without a tube):
+  ``max_attitude_tube_excursion_ratio`` (||log(R_bar^T R0)|| over the tube's angle asin(L_R)),
+  ``max_velocity_tube_excursion_ratio``, ``max_angular_velocity_tube_excursion_ratio``,
+  ``wrench_outside_admissible_fraction`` (feedback ticks whose u_0,d lay outside U_w before the
+  allocator projected it) and ``max_wrench_outside_admissible`` ({``force_N``, ``torque_Nm``}: the
+  largest distance of F_0,d from S5 [N] and of tau_0,d from S7 [N m]).
 * ``position_overshoot_m``: how far the COM went past the goal along the start-to-goal
   direction, max(0, max_t -(p0(t) - p_d) . u) with u = (p0(0) - p_d)/||p0(0) - p_d||;
   for a start at the goal, max_t ||p0 - p_d||.
@@ -19,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from mavts_plant.monitors import ConstraintLimits, constraint_margins, obstacle_clearance_m
+from mavts_plant.monitors import ConstraintLimits, constraint_margins, obstacle_clearance_m, wrench_outside
 from mavts_plant.study.simulator import SimulationResult
 
 # metrics.json format version (bump when a key changes meaning).
@@ -88,6 +94,36 @@ def attitude_tracking(result: SimulationResult) -> dict[str, Any] | None:
             "torque_error_window_max_Nm": torque_window,
             "delta_R_equivalent_force": force_window / (n * T_m),
             "delta_R_equivalent_torque": torque_window / (arm_sum_m * T_m) if arm_sum_m > 0 else None}
+
+
+def _max_or_none(x: np.ndarray) -> float | None:
+    x = x[np.isfinite(x)]
+    return float(x.max()) if x.size else None
+
+
+def tube_excursions(result: SimulationResult) -> dict[str, Any]:
+    """Every tube of (41) and Remark 2's input set, measured on the run (module docstring).
+
+    Ratios > 1 leave that tube. The attitude ratio is ||log(R_bar0^T R0)|| / asin(L_R) (the tube
+    ||e|| = sin(theta) <= L_R as an angle); velocity and rate ratios are the controller's own
+    (``ControlDiagnostics.velocity_tube_ratio``, ``rate_tube_ratio``), as is the margin of u_0,d in
+    U_w. A wrench counts as outside at a margin below ``-VIOLATION_TOLERANCE``.
+    """
+    s = result.series
+    with np.errstate(invalid="ignore"):
+        angle = rotation_angle_rad(np.einsum("tji,tjk->tik", s.nominal_rotation, s.rotation))
+        attitude = angle / np.arcsin(np.clip(s.tube_attitude, 0.0, 1.0))
+    force, torque = wrench_outside(s.wrench_margin)
+    ticks = np.isfinite(force)
+    outside = (force > VIOLATION_TOLERANCE) | (torque > VIOLATION_TOLERANCE)
+    return {
+        "max_attitude_tube_excursion_ratio": _max_or_none(attitude),
+        "max_velocity_tube_excursion_ratio": _max_or_none(s.velocity_tube_ratio),
+        "max_angular_velocity_tube_excursion_ratio": _max_or_none(s.rate_tube_ratio),
+        "wrench_outside_admissible_fraction": float(outside[ticks].mean()) if ticks.any() else None,
+        "max_wrench_outside_admissible": {"force_N": _max_or_none(force), "torque_Nm": _max_or_none(torque)}
+        if ticks.any() else None,
+    }
 
 
 def compute_metrics(result: SimulationResult) -> dict[str, Any]:
@@ -161,6 +197,7 @@ def compute_metrics(result: SimulationResult) -> dict[str, Any]:
         "final_attitude_error_rad": final_att,
         "min_obstacle_clearance_m": _finite_or_none(clearance),
         "max_tube_excursion_ratio": _finite_or_none(tube_ratio),
+        **tube_excursions(result),
         "position_overshoot_m": overshoot,
         "constraints": constraints,
         "constraints_fulfilled": bool(not any(c["violated"] for c in constraints.values())

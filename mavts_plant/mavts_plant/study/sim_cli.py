@@ -1,7 +1,10 @@
 """``scripts/mavts sim``: one offline closed-loop run, written to ``--out DIR``.
 
 Writes ``DIR/timeseries.npz`` (samples at the control rate), optional PNG figures
-(``--plots``) and, last and atomically, ``DIR/metrics.json``. Every input is
+(``--plots``) and, last and atomically, ``DIR/metrics.json``. ``--viz`` serves the run live to
+Foxglove on ``ws://127.0.0.1:8765`` (``--viz-port``, ``--viz-host``), paced to ``--viz-speed``
+times real time (default 1); ``--mcap FILE`` writes the same channels into an MCAP file
+(:mod:`mavts_plant.study.viz_sim`). Every input is
 validated before DIR is touched: bad input exits with status 2 and a message
 naming the field, and leaves no file that could pass for a result.
 """
@@ -90,6 +93,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="actuator time constant T_a [s] (default: the airframe's, 0.041 s)")
     parser.add_argument("--out", required=True, type=Path, metavar="DIR", help="output directory")
     parser.add_argument("--plots", action="store_true", help="also write PNG figures (Figs. 8-17 style)")
+    add_viz_arguments(parser)
     args = parser.parse_args(argv)
 
     try:
@@ -101,20 +105,88 @@ def main(argv: list[str] | None = None) -> int:
         controller = build_controller(args.controller, airframe, realised)
         check_start_and_goal(controller, realised)
         check_out_dir(args.out)
+        viewer = start_viewer(args, airframe, realised, controller)
     except (ValueError, ControllerUnavailable) as exc:
         return input_error("mavts sim", exc)
+    if viewer is not None:
+        controller = viewer.controller
 
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / METRICS_FILE).unlink(missing_ok=True)  # not even a failing run may leave an old result behind
     progress = None if args.quiet else stderr_progress(f"sim {scenario.name}/{args.controller} seed {args.seed}")
-    result = simulate(airframe, scenario, settings, controller=controller, progress=progress)
+    try:
+        result = simulate(airframe, scenario, settings, controller=controller, progress=progress)
+    finally:
+        if viewer is not None:
+            viewer.close()
     if progress is not None:
         sys.stderr.write("\n")
     from mavts_plant.study.metrics import compute_metrics
     metrics = compute_metrics(result)
+    if viewer is not None:
+        metrics["viz"] = viewer.describe()
     write_run(args.out, result, metrics, args.plots)
     print(format_summary(metrics))
     return 0
+
+
+def add_viz_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--viz``, ``--viz-port``, ``--viz-host``, ``--viz-speed`` and ``--mcap``."""
+    from mavts_plant.study.viz_sink import DEFAULT_HOST, DEFAULT_PORT
+    parser.add_argument("--viz", action="store_true", help="serve the run live to Foxglove (WebSocket)")
+    parser.add_argument("--viz-port", type=int, default=DEFAULT_PORT, metavar="P",
+                        help=f"port of the live view (default {DEFAULT_PORT})")
+    parser.add_argument("--viz-host", default=DEFAULT_HOST, metavar="H",
+                        help=f"address the live view binds (default {DEFAULT_HOST}: this machine only)")
+    parser.add_argument("--viz-speed", type=float, default=1.0, metavar="X",
+                        help="with --viz: simulated time runs at X times real time (default 1)")
+    parser.add_argument("--mcap", type=Path, default=None, metavar="FILE",
+                        help="write the 3D scene and the plots into an MCAP file Foxglove opens")
+
+
+class Viewer:
+    """The live server and/or MCAP file of one ``sim`` run, and the controller wrapped to feed them."""
+
+    def __init__(self, sink, controller, url: str | None, mcap: Path | None, speed: float | None) -> None:
+        self.sink, self.controller, self.url, self.mcap, self.speed = sink, controller, url, mcap, speed
+
+    def close(self) -> None:
+        self.sink.close()
+
+    def describe(self) -> dict[str, Any]:
+        return {"url": self.url, "mcap": None if self.mcap is None else str(self.mcap), "speed": self.speed,
+                "scene_messages": self.controller.streamer.scenes_sent}
+
+
+def start_viewer(args: argparse.Namespace, airframe, realised, controller) -> Viewer | None:
+    """The run's viewer from the ``--viz``/``--mcap`` flags (None without them); ValueError names a bad flag."""
+    if not args.viz and args.mcap is None:
+        return None
+    if args.mcap is not None and (args.mcap.is_dir() or not args.mcap.parent.is_dir()):
+        raise ValueError(f"--mcap {args.mcap}: must be a file in an existing directory")
+    if not args.viz_speed > 0.0:
+        raise ValueError(f"--viz-speed {args.viz_speed} must be > 0")
+    from mavts_plant.study.viz_sim import Streamer, ViewedController, run_geometry
+    from mavts_plant.study.viz_sink import FoxgloveSink, VizUnavailable
+    try:
+        sink = FoxgloveSink()
+    except VizUnavailable as error:
+        raise ValueError(f"--viz/--mcap: {error}") from error
+    url = None
+    try:
+        if args.viz:
+            port = sink.serve(args.viz_host, args.viz_port, "--viz-port")
+            url = f"ws://{args.viz_host}:{port}"
+            print(f"mavts sim: live view on {url} (Foxglove: Open connection -> {url})", flush=True)
+        if args.mcap is not None:
+            sink.record(str(args.mcap))
+    except (VizUnavailable, RuntimeError) as error:
+        sink.close()
+        raise ValueError(str(error)) from error
+    geometry = run_geometry(airframe, realised)
+    speed = args.viz_speed if args.viz else None
+    viewed = ViewedController(controller, Streamer(geometry, sink), realised, speed)
+    return Viewer(sink, viewed, url, args.mcap, speed)
 
 
 def format_summary(m: dict[str, Any]) -> str:

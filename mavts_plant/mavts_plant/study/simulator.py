@@ -89,6 +89,9 @@ class TimeSeries:
     nominal_rotation: np.ndarray  # (T, 3, 3) R_bar
     tube_position_m: np.ndarray  # (T,) position tube radius (NaN without tube)
     tube_attitude: np.ndarray  # (T,) attitude tube L_R
+    velocity_tube_ratio: np.ndarray  # (T,) ||v0 - v_bar|| / velocity tube (NaN without tube)
+    rate_tube_ratio: np.ndarray  # (T,) ||omega0 - R0^T R_bar omega_bar|| / rate tube (NaN without tube)
+    wrench_margin: np.ndarray  # (T, 3) margins of u_0,d in U_w before allocation: horizontal, vertical [N], torque
     vehicle_rotation: np.ndarray  # (T, n, 3, 3) R_i
     vehicle_rotation_cmd: np.ndarray  # (T, n, 3, 3) R_bar_i
     thrust_cmd_N: np.ndarray  # (T, n)
@@ -103,7 +106,9 @@ class TimeSeries:
             rotation=np.full((n_samples, 3, 3), nan), velocity_m_s=np.full((n_samples, 3), nan),
             angular_velocity_rad_s=np.full((n_samples, 3), nan), nominal_position_m=np.full((n_samples, 3), nan),
             nominal_rotation=np.full((n_samples, 3, 3), nan), tube_position_m=np.full(n_samples, nan),
-            tube_attitude=np.full(n_samples, nan), vehicle_rotation=np.full((n_samples, n, 3, 3), nan),
+            tube_attitude=np.full(n_samples, nan), velocity_tube_ratio=np.full(n_samples, nan),
+            rate_tube_ratio=np.full(n_samples, nan), wrench_margin=np.full((n_samples, 3), nan),
+            vehicle_rotation=np.full((n_samples, n, 3, 3), nan),
             vehicle_rotation_cmd=np.full((n_samples, n, 3, 3), nan), thrust_cmd_N=np.full((n_samples, n), nan),
             thrust_actual_N=np.full((n_samples, n), nan), rotor_speed_rad_s=np.full((n_samples, n, 4), nan))
 
@@ -264,6 +269,7 @@ def simulate(airframe: Any, scenario: Scenario, settings: SimulationSettings, co
     if settings.start_at_first_command:
         start_at_first_command(plant, controller, realised, reference, float(airframe.vehicle.max_thrust_N))
     disturbance = start_disturbances(scenario, n, settings.seed)
+    disturbance_seed = disturbance.seed  # the generator's own seed, derived from the run's
     if wrap_disturbance is not None:
         disturbance = wrap_disturbance(disturbance)
 
@@ -309,7 +315,8 @@ def simulate(airframe: Any, scenario: Scenario, settings: SimulationSettings, co
                                    "plant_step_s": settings.plant_step_s,
                                    "control_period_s": settings.control_period_s,
                                    "flapping_rad_per_m_s": settings.flapping_rad_per_m_s,
-                                   "final_adaptive_estimates_rad_s2": plant.adaptive_estimates().tolist()},
+                                   "final_adaptive_estimates_rad_s2": plant.adaptive_estimates().tolist(),
+                                   "disturbance_seed": disturbance_seed},
                             joint_offsets_m=np.array(model.rigid_body.l_m),
                             attitude_tracking_delta_R=float(airframe.disturbance_bounds.attitude_tracking_delta_R))
 
@@ -338,6 +345,11 @@ def _record(series: TimeSeries, k: int, t: float, plant: Plant, load_state: Any,
     if tube is not None:
         series.tube_position_m[k] = float(getattr(tube, "position_m", np.nan))
         series.tube_attitude[k] = float(getattr(tube, "attitude_error", np.nan))
+    diag = getattr(output, "diagnostics", None)
+    if tube is not None and hasattr(diag, "wrench_margin_tau_Nm"):  # the tube-MPC's ControlDiagnostics
+        series.velocity_tube_ratio[k] = diag.velocity_tube_ratio
+        series.rate_tube_ratio[k] = diag.rate_tube_ratio
+        series.wrench_margin[k] = (diag.wrench_margin_h_N, diag.wrench_margin_z_N, diag.wrench_margin_tau_Nm)
     series.vehicle_rotation[k] = plant.vehicle_rotations()
     series.vehicle_rotation_cmd[k] = np.array([c.rotation_cmd for c in output.commands])
     series.thrust_cmd_N[k] = [c.thrust_N for c in output.commands]

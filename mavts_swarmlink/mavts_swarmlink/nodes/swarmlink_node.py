@@ -4,7 +4,9 @@ Subscribes ``controller/setpoints`` (mavts_msgs/VehicleSetpointArray): each
 message goes on the bus at once as one Swarmlink tick (TICK + two frames per
 vehicle). Subscribes ``reference`` (mavts_msgs/LoadReference) for the flight
 mode: IDLE disarms the vehicles, any other mode arms them with that mode
-(sent on change and every ``command_period_s``). Serves
+(sent on change and every ``command_period_s``). No command goes out before
+the first reference: a node restarted in flight must not disarm vehicles that
+are airborne (their failsafe holds them); it re-arms them from the reference. Serves
 ``swarmlink/emergency_stop`` (std_srvs/Trigger). Publishes
 ``vehicles/telemetry`` (mavts_msgs/VehicleTelemetryArray, when telemetry
 arrives), ``swarmlink/link_health`` (mavts_msgs/LinkHealthArray) and, with
@@ -74,7 +76,7 @@ class SwarmlinkNode(Node):
         self._link = LoadLink(config, self._bus, start_time_s=now)
         self._link.node_mode = NodeMode.ARMED
         self._arm = False
-        self._flight_mode = FlightMode.IDLE
+        self._flight_mode: FlightMode | None = None  # no reference heard yet: command nothing
         self._next_command_s = now
         self._rejected_setpoints = 0
         self._last_setpoints_s: float | None = None
@@ -130,7 +132,7 @@ class SwarmlinkNode(Node):
 
     def _on_poll(self) -> None:
         now = time.monotonic()
-        if now >= self._next_command_s:
+        if self._flight_mode is not None and now >= self._next_command_s:
             self._link.send_command(self._arm, self._flight_mode, now)
             self._next_command_s = now + self._command_period_s
         online_before = [v.online for v in self._link.vehicles.values()]

@@ -21,7 +21,6 @@ import sys
 import time
 
 from mavts_controller.nodes.node_params import CONTROL_QOS, ParameterError, ParamSpec, declare_parameters, run_nodes
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 
 from mavts_msgs.msg import LoadState, VehicleSetpointArray, VehicleTelemetryArray
@@ -35,22 +34,21 @@ from mavts_swarmlink.vehicle_endpoint import VehicleConfig, VehicleEndpoint, Veh
 
 PARAMETERS = BUS_PARAMETERS + (
     ParamSpec("rate_hz", 200.0, "Hz", "rate of reading the bus and updating the flight controllers", 10.0, 5000.0),
-    ParamSpec("keepalive_s", 0.05, "s", "republish unchanged flight-controller setpoints at least this often", 0.005, 1.0),
+    ParamSpec("keepalive_s", 0.05, "s", "republish unchanged flight-controller setpoints at least this often", 0.005, 1.0,
+              runtime=True),
     ParamSpec("vehicle_positions_m", [0.4, 0.0, 0.0, -0.2, 0.34641016151377546, 0.0, -0.2, -0.34641016151377546, 0.0],
               "m, {F_l}", "joints (vehicle COMs) from the load COM, x y z per vehicle id in order (the airframe's "
               "vehicle_positions_m; default prototype_3quad)", -100.0, 100.0),
     ParamSpec("silent_vehicle_ids", [0], "Swarmlink node id",
-              "simulated failure, settable at run time: these vehicles' CAN transmitters send nothing (no "
-              "heartbeat, no telemetry; they still receive); [0]: none", 0, 15),
+              "simulated failure: these vehicles' CAN transmitters send nothing (no heartbeat, no telemetry; "
+              "they still receive); [0]: none", 0, 15, runtime=True),
 )
-
-PARAMETER_SPECS = {spec.name: spec for spec in PARAMETERS}
 
 
 class VehicleBridgeNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("vehicle_bridge", **kwargs)
-        values = declare_parameters(self, PARAMETERS)
+        values = declare_parameters(self, PARAMETERS, apply=self._apply_parameters)
         config = dict(values, can_log_path="")  # the load side logs the bus; one log is the capture
         try:
             self._bus, _ = open_reopening_bus(bus_config(config), on_change=self._on_bus_change)
@@ -71,7 +69,6 @@ class VehicleBridgeNode(Node):
                                  f"({3 * len(self._endpoints)}), got {len(flat)}")
         self._attachments = [tuple(flat[3 * i:3 * i + 3]) for i in range(len(self._endpoints))]
         self._silent = frozenset(int(v) for v in values["silent_vehicle_ids"]) - {0}
-        self.add_on_set_parameters_callback(self._on_set_parameters)
         self._last_signature: tuple | None = None
         self._last_publish_s = -float("inf")
         self._commands_pub = self.create_publisher(VehicleSetpointArray, "plant/vehicle_commands", CONTROL_QOS)
@@ -90,20 +87,14 @@ class VehicleBridgeNode(Node):
     def _on_states(self, message: VehicleTelemetryArray) -> None:
         self._reports.update(reports_from_msg(message))
 
-    def _on_set_parameters(self, parameters) -> SetParametersResult:
-        for parameter in parameters:
-            if parameter.name == "silent_vehicle_ids":
-                try:
-                    silent = frozenset(int(v) for v in PARAMETER_SPECS["silent_vehicle_ids"].check(
-                        list(parameter.value))) - {0}
-                except (ParameterError, TypeError) as error:
-                    return SetParametersResult(successful=False, reason=str(error))
-                if silent != self._silent:
-                    self.get_logger().warning(f"simulated failure: transmitters of vehicles {sorted(silent)} silent")
-                self._silent = silent
-            else:
-                return SetParametersResult(successful=False, reason=f"{parameter.name} is read only after start")
-        return SetParametersResult(successful=True)
+    def _apply_parameters(self, changes: dict) -> None:
+        if "silent_vehicle_ids" in changes:
+            silent = frozenset(int(v) for v in changes["silent_vehicle_ids"]) - {0}
+            if silent != self._silent:
+                self.get_logger().warning(f"simulated failure: transmitters of vehicles {sorted(silent)} silent")
+            self._silent = silent
+        if "keepalive_s" in changes:
+            self._keepalive_s = float(changes["keepalive_s"])
 
     def _on_load_state(self, message: LoadState) -> None:
         now = time.monotonic()

@@ -12,14 +12,16 @@ import argparse
 import os
 import sys
 
-from mavts_ros2_fallback import __version__, interface_cmd, node_cmd, run_cmd, topic_cmd
+from mavts_ros2_fallback import (__version__, bag_cmd, interface_cmd, node_cmd, param_cmd, run_cmd, service_cmd,
+                                  topic_cmd)
 from mavts_ros2_fallback.cli_types import EXIT_INTERRUPTED, EXIT_OK
 
-STREAMING_VERBS = frozenset({"echo", "hz", "pub"})
+STREAMING_VERBS = frozenset({"echo", "hz", "pub", "record", "play"})
 # (command, verb) -> (attribute, default) of an optional last positional.
 TRAILING_OPTIONAL_POSITIONALS: dict[tuple[str, str | None], tuple[str, object]] = {
     ("topic", "echo"): ("message_type", None),
     ("topic", "pub"): ("values", None),
+    ("service", "call"): ("values", "{}"),
 }
 
 
@@ -30,9 +32,12 @@ def build_parser() -> argparse.ArgumentParser:
         description="ros2 fallback for pip-installed ROS 2 (subset of ros2cli; see its README)")
     parser.add_argument("--version", action="version", version=f"%(prog)s fallback {__version__}")
     commands = parser.add_subparsers(dest="command", metavar="<command>", required=True)
+    bag_cmd.add_parser(commands)
     interface_cmd.add_parser(commands)
     node_cmd.add_parser(commands)
+    param_cmd.add_parser(commands)
     run_cmd.add_parser(commands)
+    service_cmd.add_parser(commands)
     topic_cmd.add_parser(commands)
     return parser
 

@@ -4,14 +4,19 @@ rclpy is imported here only, lazily, so ``ros2 run`` and ``ros2 interface``
 never pay for it. The node's name starts with an underscore, which makes it
 hidden: ``ros2 node list`` does not show it, as with ros2cli's own node.
 
-Signals: rclpy is initialised without its signal handlers, so Ctrl-C raises
-``KeyboardInterrupt`` in the main thread between two short ``spin_once``
-calls; the commands turn that into a clean exit.
+Signals: rclpy is initialised without its signal handlers, and a first Ctrl-C
+is only noted: :func:`spin_for` raises ``KeyboardInterrupt`` itself once the
+running ``spin_once`` has returned, so the interrupt never lands inside
+rclpy's executor (where it can leave the executor or the node unable to shut
+down); the commands turn it into a clean exit. A second Ctrl-C raises at once,
+for a command stuck elsewhere.
 """
 from __future__ import annotations
 
 import contextlib
 import os
+import signal
+import threading
 import time
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -30,6 +35,27 @@ MAX_SETTLE_EXTRA_S = 3.0
 # Longest blocking wait inside one spin_once: bounds the Ctrl-C latency.
 SPIN_SLICE_S = 0.05
 HIDDEN_PREFIX = "_"
+_INTERRUPTS = {"count": 0}  # Ctrl-Cs seen while a cli_node is up (main thread only)
+
+
+def _note_interrupt(_signum: int, _frame: Any) -> None:
+    _INTERRUPTS["count"] += 1
+    if _INTERRUPTS["count"] > 1:
+        raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def _deferred_ctrl_c() -> Iterator[None]:
+    """SIGINT noted for :func:`spin_for` while inside; the previous handler back on exit."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    _INTERRUPTS["count"] = 0
+    previous = signal.signal(signal.SIGINT, _note_interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 @contextlib.contextmanager
@@ -51,25 +77,25 @@ def cli_node(purpose: str) -> Iterator[Any]:
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     executor = None
-    try:
-        node = rclpy.create_node(f"{HIDDEN_PREFIX}ros2cli_fallback_{purpose}_{os.getpid()}",
-                                 context=context, start_parameter_services=False)
-        # One executor for the node's life (node.executor is a weak
-        # reference; this name keeps it alive), shut down explicitly below.
-        # Without shutdown(), an executor interrupted by Ctrl-C lives on in
-        # the traceback until interpreter exit; its SIGINT guard condition
-        # may then be finalised first, and Executor.__del__ destroys it a
-        # second time: rclpy prints an InvalidHandle traceback (seen once in
-        # CI after Ctrl-C in ``topic hz``).
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
-        yield node
-    finally:
-        if executor is not None:
-            executor.shutdown(timeout_sec=0.0)
-        if node is not None:
-            node.destroy_node()
-        context.try_shutdown()
+    with _deferred_ctrl_c():
+        try:
+            node = rclpy.create_node(f"{HIDDEN_PREFIX}ros2cli_fallback_{purpose}_{os.getpid()}",
+                                     context=context, start_parameter_services=False)
+            # One executor for the node's life (node.executor is a weak
+            # reference; this name keeps it alive), shut down explicitly below.
+            # Without shutdown(), an executor interrupted by Ctrl-C lives on in
+            # the traceback until interpreter exit; its SIGINT guard condition
+            # may then be finalised first, and Executor.__del__ destroys it a
+            # second time: rclpy prints an InvalidHandle traceback.
+            executor = SingleThreadedExecutor(context=context)
+            executor.add_node(node)
+            yield node
+        finally:
+            if executor is not None:
+                executor.shutdown(timeout_sec=0.0)
+            if node is not None:
+                node.destroy_node()
+            context.try_shutdown()
 
 
 def spin_for(node: Any, duration_s: float,
@@ -93,6 +119,8 @@ def spin_for(node: Any, duration_s: float,
         if remaining <= 0.0:
             return until is None
         executor.spin_once(timeout_sec=min(SPIN_SLICE_S, remaining))
+        if _INTERRUPTS["count"]:
+            raise KeyboardInterrupt  # here, between two spin_once calls, never inside one
 
 
 def settle_graph(node: Any, spin_time_s: float) -> None:
@@ -184,10 +212,10 @@ def resolve_type(node: Any, topic: str, type_name: str | None, wait_s: float) ->
         if type_name is None:
             raise ValueError(f"WARNING: topic [{topic}] does not appear to be published yet\n"
                              f"Could not determine the type for the passed topic")
-    else:
-        # Give discovery a moment so the QoS can be matched to the publishers.
-        spin_for(node, DEFAULT_SPIN_TIME_S + MAX_SETTLE_EXTRA_S,
-                 until=lambda: bool(node.get_publishers_info_by_topic(topic)))
+    # Give discovery a moment so the QoS can be matched to the publishers: the type may
+    # have come from a subscriber, and a reliable reader never hears a best-effort writer.
+    spin_for(node, DEFAULT_SPIN_TIME_S + MAX_SETTLE_EXTRA_S,
+             until=lambda: bool(node.get_publishers_info_by_topic(topic)))
     return msg_yaml.import_type(type_name)
 
 
@@ -219,3 +247,26 @@ def qos_for_subscribing(node: Any, topic: str, depth: int,
         durability_policy = DurabilityPolicy[durability.upper()]
     return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST,
                       reliability=reliability_policy, durability=durability_policy)
+
+
+# Longest wait for a service server to appear and for its answer, unless the command says otherwise.
+DEFAULT_SERVICE_TIMEOUT_S = 5.0
+
+
+def add_service_timeout(parser: Any, meaning: str) -> None:
+    """``--timeout SECONDS`` (default :data:`DEFAULT_SERVICE_TIMEOUT_S`) of a command that calls services."""
+    from mavts_ros2_fallback.cli_types import positive_float
+
+    parser.add_argument("--timeout", type=positive_float, default=DEFAULT_SERVICE_TIMEOUT_S, metavar="SECONDS",
+                        help=f"{meaning} (default {DEFAULT_SERVICE_TIMEOUT_S})")
+
+
+def wait_future(node: Any, future: Any, timeout_s: float) -> Any:
+    """The result of an rclpy ``future`` once done (spinning ``node``), or None after ``timeout_s``."""
+    spin_for(node, timeout_s, until=future.done)
+    return future.result() if future.done() else None
+
+
+def wait_for_server(node: Any, client: Any, timeout_s: float) -> bool:
+    """Spin until ``client``'s service has a server, at most ``timeout_s``; True when it has."""
+    return spin_for(node, timeout_s, until=client.service_is_ready)

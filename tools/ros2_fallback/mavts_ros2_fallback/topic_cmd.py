@@ -20,12 +20,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     topic = subparsers.add_parser("topic", help="Various topic related sub-commands")
     verbs = topic.add_subparsers(dest="verb", metavar="<verb>", required=True)
 
-    lst = verbs.add_parser("list", help="Output a list of available topics")
-    lst.add_argument("-t", "--show-types", action="store_true", help="Additionally show the topic type")
-    lst.add_argument("-c", "--count-topics", action="store_true", help="Only display the number of topics")
-    lst.add_argument("--include-hidden-topics", action="store_true", help="Consider hidden topics as well")
-    add_spin_time(lst)
-    lst.set_defaults(handler=main_list)
+    add_list_verb(verbs, "topic", main_list)
 
     info = verbs.add_parser("info", help="Print information about a topic")
     info.add_argument("topic_name", help="Name of the ROS topic to get info (e.g. '/chatter')")
@@ -55,6 +50,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
     topic_hz.add_parser(verbs)
     topic_pub.add_parser(verbs)
+
+
+def add_list_verb(verbs: argparse._SubParsersAction, noun: str, handler: Any) -> None:
+    """``<noun> list`` with ros2cli's ``-t``, ``-c/--count-<noun>s``, ``--include-hidden-<noun>s``, ``--spin-time``."""
+    lst = verbs.add_parser("list", help=f"Output a list of available {noun}s")
+    lst.add_argument("-t", "--show-types", action="store_true", help=f"Additionally show the {noun} type")
+    lst.add_argument("-c", f"--count-{noun}s", action="store_true", help=f"Only display the number of {noun}s")
+    lst.add_argument(f"--include-hidden-{noun}s", action="store_true", help=f"Consider hidden {noun}s as well")
+    add_spin_time(lst)
+    lst.set_defaults(handler=handler)
 
 
 def add_spin_time(parser: argparse.ArgumentParser) -> None:
