@@ -12,7 +12,7 @@ Markers (``-m "not ros"``, ``-m "not slow"``):
   helper (read with ``ast``, see ``support.imports``);
 * ``vcan`` is set here on every test that requests the ``vcan0`` fixture;
 * ``slow`` is set by hand on the HIL flights, campaigns, long simulations, the
-  100 000-frame fuzz and the node and CLI runs (each more than about 5 s on a quiet
+  100 000-frame fuzz and the node and CLI runs (each more than about 2.5 s on a quiet
   machine, measured with ``--durations``), so ``-m "not slow"`` is the quick loop.
 """
 from __future__ import annotations
@@ -32,7 +32,7 @@ from support.project import REPO, activated_env
 MARKERS = {
     "ros": "needs ROS: starts ROS processes or imports rclpy or messages (set automatically by conftest)",
     "vcan": "needs a SocketCAN vcan0 interface (set automatically by the vcan0 fixture)",
-    "slow": "HIL flights, campaigns, long simulations, the long fuzz, node and CLI runs: tests of more than about 5 s",
+    "slow": "HIL flights, campaigns, long simulations, the long fuzz, node and CLI runs: tests of more than about 2.5 s",
 }
 ROS_FIXTURES = frozenset({"ros_env", "rclpy"})
 """Fixtures that give a test ROS; a test requesting one is marked ``ros``."""

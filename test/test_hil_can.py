@@ -85,6 +85,7 @@ STANDINS = {  # executable: body after opening the bus (it fails there without a
 }
 
 
+@pytest.mark.slow
 def test_the_orchestrator_starts_the_hub_before_the_nodes_and_stops_it_after_them(tmp_path: Path) -> None:
     """The real hub; stand-ins for the recorder, a node and the operator, each a process on the hub's bus."""
     port = free_port()

@@ -73,6 +73,7 @@ MARKER_REPORT = """
     """
 
 
+@pytest.mark.slow
 def test_conftest_sets_ros_from_fixtures_and_imports_and_vcan_from_its_fixture(pytester: pytest.Pytester,
                                                                               monkeypatch: pytest.MonkeyPatch) -> None:
     pytester.makeconftest((TEST_DIR / "conftest.py").read_text())

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+
 from support.project import REPO, run_module
 
 NODE_DOC = REPO / "docs" / "nodes.md"
@@ -20,6 +22,7 @@ def test_node_doc_parameter_tables_are_current(ros_env: dict[str, str]) -> None:
         assert f"### `{executable}` (" in doc
 
 
+@pytest.mark.slow
 def test_check_mode_flags_a_stale_table(ros_env: dict[str, str], tmp_path: Path) -> None:
     stale = tmp_path / "nodes.md"
     stale.write_text(NODE_DOC.read_text().replace("`feedback_rate_hz` | `100.0`", "`feedback_rate_hz` | `99.0`"))

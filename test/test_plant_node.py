@@ -5,6 +5,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 from ros_harness import node_under_test, spin_until  # first: fails this module, saying why, where rclpy is missing
 from mavts_controller.airframe import Airframe, build_system_model
 from mavts_controller.nodes.node_params import CONTROL_QOS
@@ -20,6 +21,7 @@ def test_status_bits_match_the_message_constants() -> None:
     assert plant_runtime.STATUS_THRUST_SATURATED == VehicleTelemetry.STATUS_THRUST_SATURATED
 
 
+@pytest.mark.slow
 def test_plant_rests_then_climbs_on_command(ros_env: dict[str, str], tmp_path: Path,
                                             prototype_airframe: Airframe) -> None:
     with node_under_test(ros_env, tmp_path, "mavts_plant", "plant", "/p",

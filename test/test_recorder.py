@@ -46,6 +46,7 @@ def test_header_stamp_read_from_raw_cdr() -> None:
     assert header_stamp_ns(b"\x00\x01") is None
 
 
+@pytest.mark.slow
 def test_recorder_writes_a_valid_bag_after_sigint(ros_env: dict[str, str], tmp_path: Path) -> None:
     out = tmp_path / "rec"
     log_path = tmp_path / "recorder.log"

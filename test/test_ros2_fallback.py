@@ -172,6 +172,7 @@ def first_document(text: str) -> str:
 # --------------------------------------------------------------- graph
 
 
+@pytest.mark.slow
 def test_topic_list_info_and_node_list_show_the_publisher(talker: dict[str, str]) -> None:
     listed, info, nodes = ros2_parallel(talker, ["topic", "list", "-t", "--spin-time", "0.5"],
                                         ["topic", "info", "/fallback_chatter"],
@@ -218,6 +219,7 @@ def test_echo_once_prints_the_message_as_ros2cli_yaml(talker: dict[str, str]) ->
     assert re.fullmatch(r"hello fallback \d+\n---\n", field.stdout), field.stdout
 
 
+@pytest.mark.slow
 def test_hz_reports_the_publishing_rate_and_ctrl_c_exits_cleanly(talker: dict[str, str], tmp_path: Path) -> None:
     out_path, err_path = tmp_path / "hz.out", tmp_path / "hz.err"
     with open(out_path, "w") as out, open(err_path, "w") as err_file:
@@ -256,6 +258,7 @@ def test_pub_once_reaches_a_subscriber_in_another_process(env: dict[str, str], t
     assert "RECEIVED:ping 7" in log.read_text()
 
 
+@pytest.mark.slow
 def test_echo_without_a_publisher_says_so_and_fails(env: dict[str, str]) -> None:
     result, timed_out = ros2_parallel(env, ["topic", "echo", "/fallback_nobody", "--spin-time", "0.5"],
                                       ["topic", "echo", "/fallback_nobody", "std_msgs/msg/String", "--timeout", "0.5"])

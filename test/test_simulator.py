@@ -149,6 +149,7 @@ def test_baseline_crosses_the_paper_obstacle(paper_airframe):
     assert m["mpc"]["solves"] == 0 and m["max_tube_excursion_ratio"] is None
 
 
+@pytest.mark.slow
 def test_sim_cli_writes_metrics_series_and_figures(tmp_path):
     out = tmp_path / "run"
     proc = run_module("mavts_plant.study.sim_cli", "--scenario", "hover", "--controller", "baseline", "--seed", "4",

@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import can
+import pytest
 from ros_harness import node_under_test, spin_until  # first: fails this module, saying why, where rclpy is missing
 from mavts_controller.nodes.node_params import COMMAND_QOS
 from mavts_swarmlink.codec import default_codec
@@ -22,6 +23,7 @@ QUIET_S = 1.5
 """Longer than the node's command period (1 s): an unconditional command would have gone out by then."""
 
 
+@pytest.mark.slow
 def test_a_started_swarmlink_node_commands_nothing_before_the_reference(ros_env: dict[str, str],
                                                                         tmp_path: Path) -> None:
     codec = default_codec()
