@@ -116,6 +116,9 @@ def assert_no_process_left(processes_file: Path) -> None:
     (["--realtime-priority", "0"], "--realtime-priority"),
     (["--realtime-priority", "100"], "--realtime-priority"),
     (["--realtime-priority", "fast"], "--realtime-priority"),
+    (["--config", "paper_6quad", "--scenario", "short"],
+     "scenario short: its tilt band [0.8, 0.85] (constraints.load_tilt_cos, or controller_tilt_cos) excludes the "
+     "level load on the ground"),
 ])
 def test_bad_input_exits_2_before_starting(tmp_path: Path, args: list[str], message: str) -> None:
     assert_refused_before_writing("mavts_bringup.hil_cli", *args, out=tmp_path / "run", message=message)

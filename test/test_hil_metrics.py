@@ -180,6 +180,18 @@ def test_bench_figures_come_from_the_metrics_and_are_judged_against_targets() ->
     assert not TARGETS["setpoint_rate_hz"][2](99.0)
 
 
+def test_repeated_bench_runs_give_medians_and_keep_every_run() -> None:
+    from mavts_bringup.bench_hil import TARGETS, median_figures
+    runs = [dict.fromkeys(TARGETS, 1.0), dict.fromkeys(TARGETS, 3.0), dict.fromkeys(TARGETS, 10.0)]
+    runs[2]["latency_p99_ms"] = None  # a run without the figure: kept as None, left out of the median
+    figures = median_figures(runs)
+    assert figures["setpoint_jitter_p99_ms"]["value"] == 3.0
+    assert figures["setpoint_jitter_p99_ms"]["runs"] == [1.0, 3.0, 10.0]
+    assert figures["latency_p99_ms"]["value"] == 2.0 and figures["latency_p99_ms"]["runs"] == [1.0, 3.0, None]
+    assert figures["latency_p99_ms"]["unit"] == "ms" and figures["latency_p99_ms"]["target"] == "<= 15"
+    assert "runs" not in median_figures(runs[:1])["latency_p99_ms"]  # one run: the plain figure
+
+
 def _with_tubes(series: HilSeries, load_rotation: np.ndarray | None = None,
                 margins: np.ndarray | None = None) -> HilSeries:
     """``series`` with what the other tubes need: level nominal at rest, tube radii, U_w margins."""

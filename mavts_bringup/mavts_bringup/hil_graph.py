@@ -247,6 +247,14 @@ def build_settings(config: str, scenario: str, can: str, seed: int, out_dir: str
         raise ValueError(f"--duration {duration} must be in (0, 1e5) s")
     if not 1.0 <= step_timeout_s <= 3600.0:
         raise ValueError(f"--step-timeout {step_timeout_s} must be in [1, 3600] s")
+    band_lo, band_hi = sc.constraints.controlled_tilt_cos
+    if not band_lo <= 1.0 <= band_hi:
+        # The run takes off from the ground, where the load rests level (e3'R0e3 = 1): the controller
+        # refuses every reference outside its band, the level take-off reference included.
+        raise ValueError(f"scenario {sc.name}: its tilt band [{band_lo}, {band_hi}] (constraints.load_tilt_cos, "
+                         f"or controller_tilt_cos) excludes the level load on the ground (tilt cos 1.0), and a "
+                         f"HIL run takes off from the ground; use a band that contains 1.0 (hil_demo: "
+                         f"[0.95, 1.0]) or fly the scenario offline (scripts/mavts sim)")
     out = Path(out_dir)
     obstacles = tuple(float(x) for c, r in zip(realised.obstacle_centres_m, realised.obstacle_radii_m)
                       for x in (*c, r))

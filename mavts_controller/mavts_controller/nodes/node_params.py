@@ -24,10 +24,12 @@ from typing import Any, Callable, Sequence
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.context import Context
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from mavts_controller.nodes.executor import executor_kind, make_executor
 
 # Control data: the newest sample matters, a late one is worthless, so no
 # retransmission backlog (best effort, depth 1 on the subscriber side too).
@@ -223,9 +225,17 @@ def let_callbacks_finish_on_ctrl_c() -> None:
 def run_nodes(node_factories: Sequence[Callable[[], Node]], name: str, args: list[str] | None = None) -> int:
     """The ``main`` of every MAVTS executable: build the nodes, spin them in one executor.
 
+    The executor is :mod:`mavts_controller.nodes.executor`'s (``MAVTS_EXECUTOR``).
+
     Returns 0 after a clean shutdown (Ctrl-C or an external shutdown) and 2
-    when a node refuses its parameters (the message names the parameter).
+    when a node refuses its parameters (the message names the parameter) or
+    ``MAVTS_EXECUTOR`` names no executor.
     """
+    try:
+        kind = executor_kind()
+    except ValueError as error:
+        rclpy.logging.get_logger(name).fatal(str(error))
+        return 2
     let_callbacks_finish_on_ctrl_c()
     rclpy.init(args=args)
     nodes: list[Node] = []
@@ -238,11 +248,11 @@ def run_nodes(node_factories: Sequence[Callable[[], Node]], name: str, args: lis
             node.destroy_node()
         rclpy.try_shutdown()
         return 2
-    executor = SingleThreadedExecutor()
+    executor, spin = make_executor(kind)
     for node in nodes:
         executor.add_node(node)
     try:
-        spin_until_stopped(executor.spin, nodes[0].get_logger())
+        spin_until_stopped(spin, nodes[0].get_logger())
     finally:
         # Release the executor's guard conditions before the context goes
         # (see mavts_ros2_fallback.graph.cli_node: otherwise __del__ may raise).

@@ -103,13 +103,20 @@ class Renderer:
                "`scripts/mavts docs`)\n"
 
     def bench(self, args: list[str]) -> str:
-        """``bench FILE``: the figures of a benchmark's ``--json`` output."""
+        """``bench FILE``: the figures of a benchmark's ``--json`` output (with every run's, when repeated)."""
         if len(args) != 1:
             raise ValueError(f"a bench block needs 'bench FILE', got {args}")
         doc = self._json("bench", args[0])
-        lines = ["| figure | measured | unit | target |", "| --- | --- | --- | --- |"]
-        for name, fig in doc["figures"].items():
-            lines.append(f"| `{name}` | {_number(fig['value'])} | {fig.get('unit', '')} | {fig.get('target', '')} |")
+        if any("runs" in fig for fig in doc["figures"].values()):  # repeated: the median and every run
+            lines = ["| figure | median | runs | unit | target |", "| --- | --- | --- | --- | --- |"]
+            for name, fig in doc["figures"].items():
+                runs = ", ".join(_number(v) for v in fig.get("runs", []))
+                lines.append(f"| `{name}` | {_number(fig['value'])} | {runs} | {fig.get('unit', '')} "
+                             f"| {fig.get('target', '')} |")
+        else:
+            lines = ["| figure | measured | unit | target |", "| --- | --- | --- | --- |"]
+            for name, fig in doc["figures"].items():
+                lines.append(f"| `{name}` | {_number(fig['value'])} | {fig.get('unit', '')} | {fig.get('target', '')} |")
         setting = {k: v for k, v in doc.items() if not isinstance(v, (dict, list))}
         details = {k: v for section in ("extra", "details") for k, v in doc.get(section, {}).items()
                    if not isinstance(v, (dict, list))}
