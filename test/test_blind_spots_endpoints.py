@@ -94,3 +94,33 @@ def test_after_poll_a_frame_handled_directly_is_not_collected() -> None:
 def test_an_endpoint_without_a_bus_says_to_hand_it_frames() -> None:
     with pytest.raises(RuntimeError, match=r"this endpoint has no bus: call handle\(\) with each received frame"):
         VehicleEndpoint(VehicleConfig(1)).receive_all(0.0, 10)
+
+
+def test_the_failsafe_setpoint_before_any_setpoint_without_and_with_the_descent() -> None:
+    """Each branch of ``failsafe_setpoint``, every field of its answer against what the descent gives."""
+    from mavts_swarmlink.failsafe_descent import FailsafeDescent
+    from mavts_swarmlink.frames import Setpoint
+    from mavts_swarmlink.protocol import FAILSAFE_THRUST_FRACTION
+    from mavts_swarmlink.vehicle_endpoint import level_quaternion
+
+    config = VehicleConfig(3)
+    vehicle = VehicleEndpoint(config)
+    assert vehicle.failsafe_setpoint(1.0) == Setpoint(3, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
+    tilted_yawed = (0.8, 0.1, -0.1, 0.58)
+    vehicle.last_setpoint = Setpoint(3, tilted_yawed, (0.1, 0.2, 0.3), 20.0)
+    fallback = Setpoint(3, level_quaternion(tilted_yawed), (0.0, 0.0, 0.0), FAILSAFE_THRUST_FRACTION * 20.0)
+    assert vehicle.failsafe_setpoint() == fallback, "no time: the thrust fraction"
+    assert vehicle.failsafe_setpoint(1.0) == fallback, "no hover share, no velocity: the thrust fraction"
+    vehicle.hover_share.update(15.0, 0.0)
+    assert vehicle.failsafe_setpoint(1.0) == fallback, "a hover share without a velocity: the thrust fraction"
+    vehicle.estimate(0.2, 1.0, height_z_m=-2.0)
+    vehicle.descent.start(0.5)
+    reference = FailsafeDescent(config.descent)
+    reference.start(0.5)
+    for now in (1.0, 1.05):  # the height profile starts at the first call's height
+        expected = reference.thrust_n(15.0, 0.2, now, config.max_thrust_n, -2.0)
+        got = vehicle.failsafe_setpoint(now)
+        assert got == Setpoint(3, level_quaternion(tilted_yawed), (0.0, 0.0, 0.0), expected)
+        assert got.thrust_n != fallback.thrust_n
+    stale = 1.0 + config.vertical_velocity_max_age_s + 0.01
+    assert vehicle.failsafe_setpoint(stale) == fallback, "an old velocity estimate: the thrust fraction"

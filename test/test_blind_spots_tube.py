@@ -97,3 +97,96 @@ def test_the_tightened_sets_take_off_the_tube(derived: dict) -> None:
     assert (sets.force_tightening_N, sets.torque_tightening_Nm) == pytest.approx((dF, dtau), rel=1e-12)
     assert sets.tau_bar_m_Nm == pytest.approx(ws.tau_m_Nm - dtau, rel=1e-9)
     assert sets.input_tightening_complete is (dF == r.force_N and dtau == r.torque_Nm)
+
+
+# ------------------------------------------------------------------ Prop. 1's attitude-tracking bound
+K_T_LEMMA2 = 0.2785  # Lemma 2 (Polycarpou's tanh constant)
+
+
+def prop1_reference(k_i1: float, k_i2: float, eps: float, kappa1: float, gamma1: float, b_a: float) -> float:
+    """min over delta > 1/2 of sqrt(2 c*), c* of tube.prop1_attitude_bound's notes, on a fine grid of its own."""
+    delta = np.linspace(0.5 + 1e-6, 40.0, 400_001)
+    c1 = 3.0 * K_T_LEMMA2 * eps * b_a + delta * kappa1 * gamma1 * b_a ** 2 / 2.0
+    c_star = c1 * np.maximum(max(1.0 / (k_i1 - 0.5), 1.0 / (2.0 * k_i2 - 1.0)), delta / (gamma1 * (2.0 * delta - 1.0)))
+    inside = c_star <= 1.0  # the bound uses Psi <= |e|^2, which needs Psi <= 1
+    return math.sqrt(2.0 * float(c_star[inside].min())) if inside.any() else math.inf
+
+
+def _airframe(k_i1: float, k_i2: float, eps: float, kappa1: float, gamma1: float, b_a: float):
+    from types import SimpleNamespace
+    return SimpleNamespace(attitude_gains=SimpleNamespace(k_i1=k_i1, k_i2=k_i2, eps=eps, eps1=eps, kappa1=kappa1,
+                                                          gamma1=gamma1),
+                           disturbance_bounds=SimpleNamespace(b_a_rad_s2=b_a))
+
+
+@pytest.mark.parametrize("gains, rel", [
+    ((3.0, 2.0, 0.1, 0.1, 1.0, 1.0), 1e-3),   # the delta term decides everywhere: a smooth interior minimum
+    ((1.0, 5.0, 0.05, 0.2, 2.0, 0.5), 3e-2),  # the gain term takes over at delta = 4/7: a kink (the grid's step)
+])
+def test_prop1_bound_is_the_minimum_over_delta(gains: tuple[float, ...], rel: float) -> None:
+    from mavts_controller.tube import prop1_attitude_bound
+    expected = prop1_reference(*gains)
+    got = prop1_attitude_bound(_airframe(*gains))
+    assert math.isfinite(expected) and expected * (1.0 - 1e-9) <= got <= expected * (1.0 + rel)
+
+
+@pytest.mark.parametrize("gains", [
+    (0.5, 2.0, 0.1, 0.1, 1.0, 1.0),   # k_i1 = 1/2: the error term does not decrease
+    (3.0, 0.5, 0.1, 0.1, 1.0, 1.0),   # k_i2 = 1/2
+    (3.0, 2.0, 0.1, 0.1, 1.0, 20.0),  # c* > 1 for every delta: Psi <= 1 not guaranteed
+])
+def test_prop1_bound_is_infinite_where_the_proof_gives_nothing(gains: tuple[float, ...]) -> None:
+    from mavts_controller.tube import prop1_attitude_bound
+    assert prop1_attitude_bound(_airframe(*gains)) == math.inf
+    if gains[0] > 0.5 and gains[1] > 0.5:  # the reference's own check of the third case
+        assert prop1_reference(*gains) == math.inf
+
+
+# ------------------------------------------------------------------ Prop. 2's conditions, failing one at a time
+def _with_gains(airframe, **gains):
+    import dataclasses
+    return dataclasses.replace(airframe, gains=dataclasses.replace(airframe.gains, **gains))
+
+
+def test_each_failing_prop2_condition_is_named_with_its_value_bound_and_fix(paper_airframe, paper_model) -> None:
+    from mavts_controller.tube import Prop2ConditionError
+    a, m = paper_airframe, paper_model
+    ws = admissible_wrench_set(m, a)
+    M = np.asarray(m.M_t_kg_m2)
+    lam_max = float(np.linalg.eigvalsh(M)[-1])
+    w_m = a.limits.omega_max_rad_s
+    L1 = lipschitz_L1(M, w_m)
+    db, T_m = a.disturbance_bounds, a.vehicle.max_thrust_N
+    L_tau = sum(float(np.linalg.norm(l)) for l in m.l_m) * T_m * db.attitude_tracking_delta_R
+    b_r = db.b_0r_rad_s2 + float(np.linalg.norm(np.linalg.inv(M), 2)) * L_tau
+
+    k2 = 0.5 * lam_max * L1  # beta2 = k2/lambda_max - L1 = -L1/2
+    with pytest.raises(Prop2ConditionError, match=r"beta2 = k2/lambda_max\(M_t\) - L1 = .* must be > 0") as error:
+        tube_analysis(m, _with_gains(a, k2=k2), ws)
+    e = error.value
+    assert (e.condition, e.bound) == ("beta2", 0.0)
+    assert e.value == pytest.approx(-0.5 * L1, rel=1e-12) and e.margin == e.value
+    assert e.needed == {"k2_min": pytest.approx(lam_max * L1, rel=1e-12)}
+
+    e_w = b_r / (a.gains.k2 / lam_max - L1)
+    with pytest.raises(Prop2ConditionError, match=r"beta1 = k1 - E_w = .* must be > 0, i.e. L_R") as error:
+        tube_analysis(m, _with_gains(a, k1=0.5 * e_w), ws)
+    e = error.value
+    assert (e.condition, e.bound) == ("beta1", 0.0)
+    assert e.value == pytest.approx(-0.5 * e_w, rel=1e-9) and e.margin == e.value
+    assert e.needed == {"k1_min": pytest.approx(e_w, rel=1e-9)}
+
+    # The rate tube k1 L_R + E_w = 2 E_w reaches omega_max when k2 = lambda_max (2 b_r / omega_max + L1);
+    # a k1 large enough keeps beta1 > 0 there.
+    k2_rate = 0.9 * lam_max * (2.0 * b_r / w_m + L1)
+    e_w_rate = b_r / (k2_rate / lam_max - L1)
+    with pytest.raises(Prop2ConditionError, match=r"rate tube k1 L_R \+ E_w = .* must be < omega_max") as error:
+        tube_analysis(m, _with_gains(a, k2=k2_rate, k1=10.0 * e_w_rate), ws)
+    e = error.value
+    assert (e.condition, e.bound) == ("rate_tube", w_m)
+    assert e.value == pytest.approx(2.0 * e_w_rate, rel=1e-9) and e.margin == pytest.approx(w_m - 2.0 * e_w_rate)
+    assert e.needed["k2_min"] == pytest.approx(lam_max * (2.0 * b_r / w_m + L1), rel=1e-12)
+    assert e.needed["b_r_max_rad_s2"] == pytest.approx((k2_rate / lam_max - L1) * w_m / 2.0, rel=1e-12)
+    # Just inside every condition: a tube, no error.
+    assert tube_analysis(m, _with_gains(a, k2=1.01 * lam_max * (2.0 * b_r / w_m + L1), k1=10.0 * e_w_rate),
+                         ws).radii.angular_velocity_rad_s < w_m

@@ -163,12 +163,12 @@ class GaussNewtonSqp:
         # Function writes them; the unset warm-start inputs stay at their default, zero;
         # a fresh QP workspace per solve, as with DM calls (same answers).
         self._data = BufferedCall(self._fun)
-        tolerances = [qp_tolerance, qp_tolerance if refinement_qp_tolerance is None else refinement_qp_tolerance]
-        self._qp_calls = [self._qp_call_for(H.sparsity(), A.sparsity(), tol) for tol in tolerances[:1]]
-        if tolerances[1] != tolerances[0]:
-            self._qp_calls.append(self._qp_call_for(H.sparsity(), A.sparsity(), tolerances[1]))
-        else:
-            self._qp_calls.append(self._qp_calls[0])
+        # [first iteration, later iterations]: one QP Function unless the refinement tolerance differs
+        later_tolerance = qp_tolerance if refinement_qp_tolerance is None else refinement_qp_tolerance
+        first = self._qp_call_for(H.sparsity(), A.sparsity(), qp_tolerance)
+        later = first if later_tolerance == qp_tolerance else \
+            self._qp_call_for(H.sparsity(), A.sparsity(), later_tolerance)
+        self._qp_calls = [first, later]
 
     def _qp_call_for(self, h_sparsity: ca.Sparsity, a_sparsity: ca.Sparsity, tolerance: float) -> BufferedCall:
         qp = ca.conic("mavts_nmpc_hpipm", "hpipm", {"h": h_sparsity, "a": a_sparsity},
