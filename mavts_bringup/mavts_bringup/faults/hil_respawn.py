@@ -5,10 +5,18 @@ computer: run COMMAND, and start it again when it dies of a signal it did not as
 start appends ``{"pid": ..., "started_s": ...}`` (time.time()) as one JSON line to STARTS_FILE, so a harness
 can kill the running instance by pid and see when the next one started. SIGINT and SIGTERM are handed to the
 child (SIGINT comes to the whole process group) and end the wrapper with the child's exit code.
+
+A respawn starts one SCHED_FIFO priority below the wrapper's (SCHED_OTHER from priority 1): the first start
+comes before the flight, a respawn while the rest of the control path flies at the wrapper's priority, and a
+node's start-up is seconds of CPU (imports, the NMPC's set-up). At equal SCHED_FIFO priority that start-up
+keeps its core whenever a waking path process needs one, and on two cores the vehicles' failsafe is then
+seen late (beyond the row's 0.14 s bound). One below, the running path preempts it (rate-monotonic, as the
+NMPC worker yields to the feedback path); the restarted node gives its first setpoints a little later.
 """
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -16,6 +24,17 @@ import time
 from pathlib import Path
 
 RESPAWN_ON = (-signal.SIGKILL, -signal.SIGSEGV, -signal.SIGABRT)
+
+
+def below_the_running_path() -> None:
+    """``preexec_fn`` of a respawn: one SCHED_FIFO priority below this process (SCHED_OTHER from 1)."""
+    if not hasattr(os, "sched_getscheduler") or os.sched_getscheduler(0) != os.SCHED_FIFO:
+        return
+    priority = os.sched_getparam(0).sched_priority
+    if priority > 1:
+        os.sched_setparam(0, os.sched_param(priority - 1))
+    else:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -36,8 +55,11 @@ def main(argv: list[str] | None = None) -> int:
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, forward)
+    starts_so_far = 0
     while True:
-        child = subprocess.Popen(command)  # same process group: the orchestrator's group signals reach it
+        # same process group: the orchestrator's group signals reach it
+        child = subprocess.Popen(command, preexec_fn=below_the_running_path if starts_so_far else None)
+        starts_so_far += 1
         with open(starts, "a", encoding="utf-8") as stream:
             stream.write(json.dumps({"pid": child.pid, "started_s": time.time()}) + "\n")
         code = child.wait()
