@@ -242,7 +242,8 @@ def test_hz_reports_the_publishing_rate_and_ctrl_c_exits_cleanly(talker: dict[st
                        output, re.M)
     assert len(stats) == len(rates)
     low, high, _std, window = stats[-1]
-    assert float(low) <= 1.0 / rates[-1] <= float(high)
+    rounding = 0.5e-3  # min and max are printed with 3 decimals, as ros2cli prints them
+    assert float(low) - rounding <= 1.0 / rates[-1] <= float(high) + rounding
     assert int(window) >= 2
 
 
