@@ -16,25 +16,15 @@ NMPC worker yields to the feedback path); the restarted node gives its first set
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+from mavts_controller.scheduling import yield_one_priority
+
 RESPAWN_ON = (-signal.SIGKILL, -signal.SIGSEGV, -signal.SIGABRT)
-
-
-def below_the_running_path() -> None:
-    """``preexec_fn`` of a respawn: one SCHED_FIFO priority below this process (SCHED_OTHER from 1)."""
-    if not hasattr(os, "sched_getscheduler") or os.sched_getscheduler(0) != os.SCHED_FIFO:
-        return
-    priority = os.sched_getparam(0).sched_priority
-    if priority > 1:
-        os.sched_setparam(0, os.sched_param(priority - 1))
-    else:
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -58,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     starts_so_far = 0
     while True:
         # same process group: the orchestrator's group signals reach it
-        child = subprocess.Popen(command, preexec_fn=below_the_running_path if starts_so_far else None)
+        child = subprocess.Popen(command, preexec_fn=yield_one_priority if starts_so_far else None)
         starts_so_far += 1
         with open(starts, "a", encoding="utf-8") as stream:
             stream.write(json.dumps({"pid": child.pid, "started_s": time.time()}) + "\n")

@@ -21,13 +21,13 @@ up the worker stays down and the owner holds (see the controller node).
 from __future__ import annotations
 
 import multiprocessing
-import os
 import queue
 import signal
 import traceback
 from dataclasses import dataclass
 
 from mavts_controller.controller_setup import ControllerSpec, build_tube_mpc
+from mavts_controller.scheduling import yield_one_priority
 from mavts_controller.state import LoadReference, LoadState
 
 READY = "ready"
@@ -58,24 +58,15 @@ class MpcResult:
 
 
 def yield_to_the_feedback_path() -> int | None:
-    """Under SCHED_FIFO, drop this process one priority below its parent's.
+    """Under SCHED_FIFO, drop this process one priority below its parent's (:func:`yield_one_priority`).
 
     Rate-monotonic order: the 100 Hz feedback path (plant -> controller ->
     Swarmlink) must be able to preempt the 10 Hz planner. At equal
     SCHED_FIFO priority a solve (1.5-6 ms) keeps its core while a
     control-path process that wakes up waits for a free one. (On the 2-core
     test machine the HIL jitter does not change measurably: docs/hil.md.)
-    Lowering one's own priority needs no privilege. Returns the new priority
-    (0: SCHED_OTHER), None when the process was not real-time.
     """
-    if not hasattr(os, "sched_getscheduler") or os.sched_getscheduler(0) != os.SCHED_FIFO:
-        return None
-    priority = os.sched_getparam(0).sched_priority
-    if priority > 1:
-        os.sched_setparam(0, os.sched_param(priority - 1))
-        return priority - 1
-    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    return 0
+    return yield_one_priority()
 
 
 def _serve(spec: ControllerSpec, requests, results) -> None:
