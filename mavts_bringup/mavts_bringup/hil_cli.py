@@ -33,7 +33,7 @@ from mavts_bringup.hil_graph import (CAN_LOG_FILE, DEFAULT_CONFIG, DEFAULT_NAMES
                                      DEFAULT_TAKEOFF_HEIGHT_M, HUB_READY_LINE, RECORDING_DIR, GraphSettings, NodeSpec,
                                      build_settings, check_namespace, graph_nodes)
 from mavts_bringup.hil_progress import Progress
-from mavts_bringup.node_processes import child_environment, installed_executable
+from mavts_bringup.node_processes import child_environment, claim_domain_id, installed_executable
 from mavts_bringup.realtime import DEFAULT_PRIORITY, Scheduling, choose_scheduling, enter_realtime, parse_priority
 from mavts_plant.study.atomic_files import write_json_atomic
 
@@ -53,7 +53,6 @@ RECORDED_BEFORE_FLIGHT = ("load/state", "reference", "controller/setpoints", "co
 # Operator step limits besides the flight (the flight limit is --duration).
 GRAPH_TIMEOUT_S = GraphSettings.graph_timeout_s
 RUN_MARGIN_S = 30.0
-DOMAIN_ID_SPAN = 100
 CLOCK_TICKS_PER_S = os.sysconf("SC_CLK_TCK")
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
@@ -389,8 +388,7 @@ def main(argv: list[str] | None = None) -> int:
     for stale in (METRICS_FILE, CAN_LOG_FILE, PROCESSES_FILE):
         (out / stale).unlink(missing_ok=True)  # an old result must not survive a new run
     shutil.rmtree(out / RECORDING_DIR, ignore_errors=True)  # nor an old bag (the recorder never overwrites one)
-    domain_id = int(os.environ["ROS_DOMAIN_ID"]) if os.environ.get("ROS_DOMAIN_ID", "").isdigit() else \
-        1 + os.getpid() % DOMAIN_ID_SPAN
+    domain_id = claim_domain_id()
     specs = graph_nodes(settings)
     env = child_environment(domain_id)
     try:

@@ -26,7 +26,8 @@ from mavts_controller.nodes.node_params import CONTROL_QOS
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
-from mavts_bringup.faults.hil_support import child_env, client_node, domain_id, executable, spin_until
+from mavts_bringup.faults.hil_support import child_env, client_node, executable, spin_until
+from mavts_bringup.node_processes import claim_domain_id
 from mavts_msgs.msg import LoadState
 
 NAMESPACE = "/mavts"
@@ -130,7 +131,7 @@ def hil_flight(out: Path, seed: int, respawn: tuple[str, str] | None = None, can
     scenario = out / "hover.yaml"
     scenario.write_text(SCENARIO.format(name="fault_hover", ground=GROUND_Z_M, gx=GOAL_M[0], gy=GOAL_M[1],
                                         gz=GOAL_M[2], tol=GOAL_TOLERANCE_M))
-    domain = domain_id()
+    domain = claim_domain_id()
     env = child_env(domain)
     if respawn is not None:
         env["AMENT_PREFIX_PATH"] = os.pathsep.join([str(respawning_prefix(out, env, *respawn)),

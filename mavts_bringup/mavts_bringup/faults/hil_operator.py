@@ -19,8 +19,9 @@ from mavts_controller.nodes.node_params import COMMAND_QOS, CONTROL_QOS, OPERATO
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
-from mavts_bringup.faults.hil_support import (child_env, client_node, conclude, domain_id, executable, node_process,
+from mavts_bringup.faults.hil_support import (child_env, client_node, conclude, executable, node_process,
                                               rss_kib, spin_for, spin_until)
+from mavts_bringup.node_processes import claim_domain_id
 from mavts_bringup.faults.model import FaultContext, FaultResult
 from mavts_msgs.msg import FlightMode, LoadReference, LoadState
 from mavts_msgs.srv import SetMode
@@ -91,7 +92,7 @@ def _at(reference: LoadReference | None, position: tuple[float, float, float], m
 
 
 def run(ctx: FaultContext) -> FaultResult:
-    domain = domain_id()
+    domain = claim_domain_id()
     env = child_env(domain)
     command = [executable("mavts_controller", "decision", env), "--ros-args", "-r", f"__ns:={NAMESPACE}",
                "-p", f"obstacles:=[{', '.join(str(v) for v in OBSTACLE)}]",

@@ -8,7 +8,6 @@ its log in the row's directory, and an in-process client node on its own rclpy C
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import time
 from contextlib import contextmanager
@@ -20,14 +19,6 @@ from mavts_bringup.node_processes import child_environment, installed_executable
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-
-DOMAIN_ID_SPAN = 100
-
-
-def domain_id() -> int:
-    """The caller's ROS_DOMAIN_ID when set (a test's private one), else one spread by pid in [1, 100]."""
-    value = os.environ.get("ROS_DOMAIN_ID", "")
-    return int(value) if value.isdigit() else 1 + os.getpid() % DOMAIN_ID_SPAN
 
 
 def child_env(domain: int) -> dict[str, str]:

@@ -14,8 +14,9 @@ import subprocess
 import time
 from collections.abc import Callable
 
-from mavts_bringup.faults.hil_support import child_env, client_node, domain_id, executable, node_process, spin_until
+from mavts_bringup.faults.hil_support import child_env, client_node, executable, node_process, spin_until
 from mavts_bringup.faults.model import FaultCase, FaultContext, FaultResult
+from mavts_bringup.node_processes import claim_domain_id
 
 PERIOD_S = 0.01
 START_TIMEOUT_S = 300.0
@@ -47,7 +48,7 @@ def drive(ctx: FaultContext, inject: Callable[[int, object], object | None] | No
     from mavts_controller.nodes.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS
     from mavts_msgs.msg import ControllerStatus, FlightMode, LoadReference, LoadState, VehicleSetpointArray
 
-    domain = domain_id()  # the caller's private domain (the tests give one), else one of this process's own
+    domain = claim_domain_id()  # the caller's private domain (the tests give one), else one of this process's own
     env = child_env(domain)
     command = [executable("mavts_controller", "controller", env), "--ros-args", "-p", "tilt_cos_min:=0.95",
                "-p", "tilt_cos_max:=1.0"]
