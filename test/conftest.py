@@ -34,6 +34,7 @@ MARKERS = {
     "vcan": "needs a SocketCAN vcan0 interface (set automatically by the vcan0 fixture)",
     "slow": "HIL flights, campaigns, long simulations, the long fuzz, node and CLI runs: tests of more than about 2.5 s",
 }
+pytest_plugins = ["support.mutation_order"]  # under mutmut, a mutant's tests run fastest first
 ROS_FIXTURES = frozenset({"ros_env", "rclpy"})
 """Fixtures that give a test ROS; a test requesting one is marked ``ros``."""
 

@@ -115,3 +115,29 @@ def test_the_equivalents_of_the_doc_are_the_survivors_of_the_measured_run() -> N
     for name, survivor in undetected.items():
         assert (survivor["status"] == "equivalent") == (name in equivalents), name
         assert survivor["reason"] == equivalents.get(name), name
+
+
+ORDER_TESTS = """
+def test_slow(): pass
+def test_unrecorded(): pass
+def test_fast(): pass
+def test_medium(): pass
+"""
+
+
+@pytest.mark.parametrize("mutant, expected", [
+    ("toy.x_f__mutmut_1", ["test_fast", "test_medium", "test_slow", "test_unrecorded"]),
+    ("stats", ["test_slow", "test_unrecorded", "test_fast", "test_medium"]),  # mutmut's coverage pass: file order
+])
+def test_a_mutants_tests_run_fastest_first(pytester: pytest.Pytester, monkeypatch: pytest.MonkeyPatch,
+                                           mutant: str, expected: list[str]) -> None:
+    """``support.mutation_order`` sorts a mutant's tests by mutmut's recorded durations, unrecorded ones last."""
+    import json
+
+    pytester.makepyfile(test_order=ORDER_TESTS)
+    durations = {"test_order.py::test_slow": 2.0, "test_order.py::test_fast": 0.01, "test_order.py::test_medium": 0.5}
+    (pytester.path / "mutmut-stats.json").write_text(json.dumps({"duration_by_test": durations}), encoding="utf-8")
+    monkeypatch.setenv("MUTANT_UNDER_TEST", mutant)
+    result = pytester.runpytest_inprocess("-p", "support.mutation_order", "-v", "-p", "no:cacheprovider")
+    ran = [line.split("::")[1].split()[0] for line in result.outlines if "::test_" in line and "PASSED" in line]
+    assert ran == expected
