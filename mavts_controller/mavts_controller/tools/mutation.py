@@ -130,7 +130,10 @@ def stage(target: MutationTarget, sources: Sources, staging: Path) -> None:
     def listing(key: str, values: list[str]) -> str:
         return f"{key} =\n" + "".join(f"    {v}\n" for v in values)
 
-    pytest_args = ["-p", "no:cacheprovider", "-x", "-q", "-m", "not slow and not ros and not vcan"]
+    # Without the unraisable-exception plugin: at the end of every mutant's pytest session it runs
+    # gc.collect() repeatedly over a heap holding numpy and CasADi, which took most of a fast mutant's time.
+    pytest_args = ["-p", "no:cacheprovider", "-p", "no:unraisableexception", "-x", "-q",
+                   "-m", "not slow and not ros and not vcan"]
     config = ("[mutmut]\n" + listing("source_paths", list(sources.packages))
               + listing("only_mutate", list(target.files))
               + listing("pytest_add_cli_args_test_selection", [f"test/{t}" for t in target.tests])
