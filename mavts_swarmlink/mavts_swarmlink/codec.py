@@ -11,6 +11,7 @@ endpoints (:mod:`mavts_swarmlink.integrity`).
 from __future__ import annotations
 
 import math
+import numbers
 from functools import lru_cache
 from typing import Callable, NamedTuple, Sequence
 
@@ -97,8 +98,9 @@ class FrameCodec:
         layout = self._by_kind_node.get((kind, node))
         if layout is None:
             raise ValueError(f"node id {node!r} is not valid for {Kind(kind).name}")
-        if not 0 <= counter < COUNTER_MODULO:
-            raise ValueError(f"{Kind(kind).name}.CNT = {counter!r} outside [0, {COUNTER_MODULO - 1}]")
+        if not (isinstance(counter, numbers.Integral) and 0 <= counter < COUNTER_MODULO):
+            raise ValueError(f"{Kind(kind).name}.CNT = {counter!r} is not an integer in [0, {COUNTER_MODULO - 1}]")
+        counter = int(counter)  # numpy integers too: the frame's bytes come from Python's int.to_bytes
         if len(values) != len(layout.names):
             raise ValueError(f"{Kind(kind).name} takes {len(layout.names)} values {layout.names}, got {len(values)}")
         try:
@@ -154,16 +156,19 @@ def _compile(layout: _Layout) -> tuple[Callable, Callable]:
     """
     n = len(layout.names)
     raws = [f"r{i}" for i in range(n)]
-    checks = [f"{lo} <= r{i} <= {hi}" for i, (lo, hi, mask, sign) in enumerate(
-        zip(layout.raw_lo, layout.raw_hi, layout.masks, layout.sign_bits)) if (lo, hi) != (-sign, mask - sign)]
+    # Encoding checks every signal (a raw value outside its field would wrap into the mask); decoding skips
+    # the signals whose valid range is their whole field, which every received bit pattern satisfies.
+    encode_checks = [f"{lo} <= r{i} <= {hi}" for i, (lo, hi) in enumerate(zip(layout.raw_lo, layout.raw_hi))]
+    checks = [check for check, lo, hi, mask, sign in zip(
+        encode_checks, layout.raw_lo, layout.raw_hi, layout.masks, layout.sign_bits) if (lo, hi) != (-sign, mask - sign)]
     crc_expr = f"{layout.crc_state}"
     for index in range(1, layout.dlc):
         crc_expr = f"T[{crc_expr} ^ d[{index}]]"
     lines = ["def encode(values, counter):",
              f"    {', '.join(f'v{i}' for i in range(n))}, = values"]
     lines += [f"    r{i} = round(v{i} / {layout.scales[i]!r})" for i in range(n)]
-    if checks:
-        lines.append(f"    if not ({' and '.join(checks)}): raise OutOfRange")
+    if encode_checks:
+        lines.append(f"    if not ({' and '.join(encode_checks)}): raise OutOfRange")
     word = " | ".join(["counter << 8"] + [f"(r{i} & {layout.masks[i]}) << {layout.starts[i]}" for i in range(n)])
     lines += [f"    w = {word}",
               f"    d = w.to_bytes({layout.dlc}, 'little')",
@@ -181,7 +186,8 @@ def _compile(layout: _Layout) -> tuple[Callable, Callable]:
         lines.append(f"    if not ({' and '.join(checks)}): raise out_of_range(LAYOUT, ({', '.join(raws)},))")
     if layout.kind == Kind.TICK:
         lines.append("    if (w >> 8) & 15 != r0 & 15: raise out_of_range(LAYOUT, ())")
-    values = ", ".join(f"r{i}" if layout.integer[i] else f"r{i} * {layout.scales[i]!r}" for i in range(n))
+    values = ", ".join(f"r{i}" if layout.integer[i] and layout.scales[i] == 1 else f"r{i} * {layout.scales[i]!r}"
+                       for i in range(n))
     lines.append(f"    return new(DecodedFrame, (KIND, {layout.node}, (w >> 8) & 15, ({values},)))")
     namespace = {"T": CRC8_TABLE, "OutOfRange": _OutOfRange, "corrupt": _corrupt, "out_of_range": _out_of_range,
                  "KIND": layout.kind, "LAYOUT": layout, "from_bytes": int.from_bytes, "new": tuple.__new__,

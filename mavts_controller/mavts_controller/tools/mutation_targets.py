@@ -37,7 +37,7 @@ _TABLE = (
     ("swarmlink_integrity", ("mavts_swarmlink/integrity.py",),
      ("test_swarmlink_integrity.py", "test_blind_spots_swarmlink.py")),
     ("swarmlink_framing", ("mavts_swarmlink/frames.py", "mavts_swarmlink/codec.py"),
-     ("test_swarmlink_codec.py", "test_swarmlink_integrity.py")),
+     ("test_swarmlink_codec.py", "test_swarmlink_integrity.py", "test_blind_spots_framing.py")),
     ("swarmlink_endpoints", ("mavts_swarmlink/endpoint_base.py", "mavts_swarmlink/load_link.py",
                              "mavts_swarmlink/vehicle_endpoint.py"),
      ("test_swarmlink_endpoints.py", "test_swarmlink_integrity.py", "test_blind_spots_endpoints.py",
