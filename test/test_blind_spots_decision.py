@@ -231,3 +231,151 @@ def test_integer_input_becomes_a_float_goal() -> None:
     assert logic.goal_position_m.dtype == np.float64 and logic.goal_rotation.dtype == np.float64
     assert logic.joystick((1, 0, 0, 0), 0.5).accepted
     np.testing.assert_allclose(logic.goal_position_m, [1.0 + 0.5 * LIMITS.joystick_max_speed_m_s, -2.0, 0.0])
+
+
+# ---------------------------------------------------------------- exact bounds, exact reasons
+
+EXACT = dataclasses.replace(LIMITS, position_tolerance_m=0.0, attitude_tolerance_rad=0.0, landed_speed_m_s=0.0)
+"""Zero tolerances: only the exact pose (identity attitude, bit-exact heights) counts as reached."""
+
+
+def still(position_m: tuple[float, float, float], rotation: np.ndarray = np.eye(3)) -> LoadState:
+    return LoadState(position_m=position_m, rotation=rotation, velocity_m_s=(0.0, 0.0, 0.0),
+                     angular_velocity_rad_s=(0.0, 0.0, 0.0))
+
+
+def test_with_zero_tolerances_the_exact_take_off_pose_and_ground_height_still_count() -> None:
+    """Pose reached and landed are ``error <= tolerance``: a zero error meets a zero tolerance."""
+    logic = DecisionLogic(limits=EXACT)
+    logic.update_state(still((0.0, 0.0, 4.0)))  # ground at z = 4 m, identity attitude
+    assert logic.request_mode(FlightMode.TAKEOFF).accepted
+    logic.update_state(still((0.0, 0.0, 2.0)))  # exactly takeoff_height_m = 2 m up, same attitude, at rest
+    assert logic.mode == FlightMode.HOLD
+    assert logic.request_mode(FlightMode.LANDING).accepted
+    logic.update_state(still((0.5, 0.0, 4.0)))  # exactly ground height (off the landing point: allowed)
+    assert logic.mode == FlightMode.IDLE
+
+
+def test_a_take_off_pose_missed_by_exactly_the_tolerance_is_reached() -> None:
+    """Tolerances of 0.25 m (exact in binary): a position error of exactly 0.25 m ends TAKEOFF and LANDING."""
+    quarter = dataclasses.replace(LIMITS, position_tolerance_m=0.25)
+    logic = DecisionLogic(limits=quarter)
+    logic.update_state(still((0.0, 0.0, 4.0)))
+    logic.request_mode(FlightMode.TAKEOFF)
+    logic.update_state(still((0.0, 0.0, 2.25)))
+    assert logic.mode == FlightMode.HOLD
+    logic.request_mode(FlightMode.LANDING)
+    logic.update_state(still((0.0, 0.0, 3.75)))
+    assert logic.mode == FlightMode.IDLE
+
+
+def test_an_attitude_error_equal_to_the_tolerance_ends_take_off() -> None:
+    """||log(R_ground^T R)|| equal to attitude_tolerance_rad counts as reached; a tolerance just under it does not."""
+    from mavts_controller.so3 import exp_so3, log_so3
+
+    tilted = exp_so3([0.0, 0.0, 0.04])
+    error_rad = float(np.linalg.norm(log_so3(np.eye(3).T @ tilted)))
+    assert error_rad == pytest.approx(0.04, rel=1e-12)
+    for tolerance, reached in ((error_rad, True), (math.nextafter(error_rad, 0.0), False)):
+        logic = DecisionLogic(limits=dataclasses.replace(LIMITS, attitude_tolerance_rad=tolerance))
+        logic.update_state(still((0.0, 0.0, 4.0)))
+        logic.request_mode(FlightMode.TAKEOFF)
+        logic.update_state(still((0.0, 0.0, 2.0), tilted))
+        assert (logic.mode == FlightMode.HOLD) is reached
+
+
+def test_the_refused_transition_lists_every_allowed_one() -> None:
+    """From FLIGHT the operator may ask for HOLD or LANDING: the reason names both, comma-separated."""
+    from mavts_controller.decision import Outcome
+
+    logic = flying()
+    assert logic.request_mode(FlightMode.TAKEOFF) == Outcome(
+        False, "FLIGHT -> TAKEOFF is not allowed (from FLIGHT: HOLD, LANDING)")
+    assert logic.request_mode(FlightMode.IDLE) == Outcome(
+        False, "FLIGHT -> IDLE is not allowed (from FLIGHT: HOLD, LANDING)")
+
+
+def test_an_offline_refusal_is_false_and_the_automatic_landing_names_the_time_offline() -> None:
+    from mavts_controller.decision import Outcome
+
+    logic = flying()
+    logic.update_state(state((0.5, 0.2, 1.0)))
+    logic.update_link(frozenset({2, 4}), 10.0)
+    assert logic.request_mode(FlightMode.FLIGHT) == Outcome(False, "vehicles [2, 4] offline: no FLIGHT")
+    landing = logic.update_link(frozenset({2, 4}), 12.5)  # offline since 10.0 s: 2.5 s later
+    assert landing == Outcome(True, "HOLD -> LANDING (automatic): vehicles [2, 4] offline for 2.50 s")
+
+
+def test_the_joystick_moves_the_goal_only_in_flight() -> None:
+    """In HOLD with a goal set, the sticks are refused and the goal stays where it was."""
+    from mavts_controller.decision import Outcome
+
+    logic = flying()
+    assert logic.request_mode(FlightMode.HOLD).accepted
+    goal, rotation = logic.goal_position_m.copy(), logic.goal_rotation.copy()
+    assert logic.joystick((1.0, 0.0, 0.0, 1.0), 0.1) == Outcome(
+        False, "the joystick moves the goal only in FLIGHT with a goal set")
+    np.testing.assert_array_equal(logic.goal_position_m, goal)
+    np.testing.assert_array_equal(logic.goal_rotation, rotation)
+
+
+def test_the_joystick_needs_both_halves_of_the_goal() -> None:
+    """A logic given a goal position without its attitude (fields set directly) refuses to move it."""
+    from mavts_controller.decision import Outcome
+
+    logic = DecisionLogic(limits=LIMITS, mode=FlightMode.FLIGHT, goal_position_m=np.array([1.0, 0.0, 0.0]))
+    assert logic.joystick((1.0, 0.0, 0.0, 0.0), 0.1) == Outcome(
+        False, "the joystick moves the goal only in FLIGHT with a goal set")
+    np.testing.assert_array_equal(logic.goal_position_m, [1.0, 0.0, 0.0])
+
+
+def test_full_negative_stick_is_clipped_to_minus_one() -> None:
+    """Stick -3 moves the goal like stick -1: -joystick_max_speed_m_s * dt_s along that axis [m; {E}]."""
+    logic = flying()
+    goal = logic.goal_position_m.copy()
+    assert logic.joystick((-3.0, 0.0, 0.0, 0.0), 0.1).accepted
+    np.testing.assert_allclose(logic.goal_position_m, goal - [LIMITS.joystick_max_speed_m_s * 0.1, 0.0, 0.0],
+                               atol=1e-15)
+    assert logic.joystick((0.0, -1.5, 0.0, 0.0), 0.2).accepted
+    np.testing.assert_allclose(logic.goal_position_m, goal - [LIMITS.joystick_max_speed_m_s * 0.1,
+                                                              LIMITS.joystick_max_speed_m_s * 0.2, 0.0], atol=1e-15)
+
+
+def test_the_yaw_stick_turns_the_goal_by_rate_times_dt() -> None:
+    """Yaw stick 1 for dt = 0.1 s turns the goal by 0.05 rad about the world z axis (rate 0.5 rad/s)."""
+    from mavts_controller.so3 import exp_so3
+
+    logic = flying()
+    rotation = logic.goal_rotation.copy()
+    assert logic.joystick((0.0, 0.0, 0.0, 1.0), 0.1).accepted
+    angle = LIMITS.joystick_max_yaw_rate_rad_s * 0.1
+    np.testing.assert_allclose(logic.goal_rotation, exp_so3([0.0, 0.0, angle]) @ rotation, atol=1e-12)
+    assert logic.joystick((0.0, 0.0, 0.0, -3.0), 0.1).accepted  # clipped to -1: turns back
+    np.testing.assert_allclose(logic.goal_rotation, rotation, atol=1e-12)
+
+
+def test_no_reference_before_a_state_even_with_a_configured_ground_pose() -> None:
+    """A ground pose given up front (as the fault runs do) is not a measured state: no reference yet."""
+    logic = DecisionLogic(limits=LIMITS, ground_position_m=np.array([0.0, 0.0, 4.0]), ground_rotation=GOAL_R)
+    assert logic.reference() is None
+    logic.update_state(state((0.0, 0.0, 3.0)))
+    np.testing.assert_array_equal(logic.reference().position_m, [0.0, 0.0, 4.0])  # the configured ground, not z = 3
+
+
+def test_a_logic_started_in_landing_descends_to_the_ground_pose() -> None:
+    """LANDING without a "land here" request (mode given at construction) lands at the ground pose."""
+    logic = DecisionLogic(limits=LIMITS, mode=FlightMode.LANDING, ground_position_m=np.array([1.0, 2.0, 4.0]),
+                          ground_rotation=GOAL_R)
+    logic.update_state(state((0.0, 0.0, 3.8)))
+    ref = logic.reference()
+    np.testing.assert_array_equal(ref.position_m, [1.0, 2.0, 4.0])  # 0.2 m below: within the vertical lead
+    np.testing.assert_array_equal(ref.rotation, GOAL_R)
+    assert ref.mode == "landing"
+
+
+def test_a_level_goal_with_round_off_above_one_is_reported_as_zero_tilt() -> None:
+    """e3'Re3 = 1 + 2 ulp (a level rotation after round-off) is outside the band and reads 0.0 deg, no domain error."""
+    R = np.eye(3)
+    R[2, 2] = 1.0 + 2.0 * np.finfo(float).eps
+    reason = goal_violation((0.0, 0.0, 0.0), R, LIMITS)
+    assert reason == "goal attitude tilt e3'Re3 = 1.0000 is outside the tilt band [0.8, 0.85] (tilt 0.0 deg)"

@@ -4,6 +4,11 @@ The run is the static balance of ``test_simulator`` (every margin known in close
 of its series is then edited so that exactly one constraint is violated by a chosen amount, and
 :func:`compute_metrics` must report that amount as the margin and the run as not fulfilling its
 constraints.
+
+The same run, edited, also pins the other judgements: a trajectory moved to a goal away from the
+origin (overshoot along the approach, final error, tube ratio per sample), bounds met exactly
+(binary-exact margins and tolerances, the time slacks of the settle window and of the duration),
+and Lemma 3's window figures for shifted, coarse and short-armed runs.
 """
 from __future__ import annotations
 
@@ -14,6 +19,7 @@ import math
 import numpy as np
 import pytest
 from mavts_controller.so3 import exp_so3
+from mavts_controller.tube import TubeRadii
 from mavts_plant.scenario import scenario_from_dict
 from mavts_plant.study.metrics import VIOLATION_TOLERANCE, compute_metrics
 from mavts_plant.study.simulator import SimulationResult
@@ -236,8 +242,6 @@ def test_solver_statistics_count_failures_and_fallbacks(balance: SimulationResul
 
 
 def test_the_tube_radii_and_the_excursion_ratio(balance: SimulationResult) -> None:
-    from mavts_controller.tube import TubeRadii
-
     radii = TubeRadii(0.1, 0.11, 0.2, 0.3, 0.4, 5.0, math.inf)
     nominal = balance.series.position_m.copy()
     nominal[SAMPLE] += np.array([0.0, 0.12, 0.0])
@@ -276,3 +280,232 @@ def test_opposite_tilts_cancel_inside_one_window(balance: SimulationResult) -> N
     m = compute_metrics(edited(short, vehicle_rotation=actual))["attitude_tracking"]
     assert m["force_error_window_max_N"] == pytest.approx(float(np.linalg.norm(sum(errors))) / 10.0, rel=1e-9)
     assert m["force_error_window_max_N"] < m["force_error_max_N"] / 10.0
+
+
+# ---------------------------------------------------------------- a run away from the origin: goal, overshoot, tube
+
+GOAL_M = np.array([1.0, -2.0, 0.5])  # [m; {E}], every component nonzero
+APPROACH = np.array([0.6, 0.0, 0.8])  # unit direction from the goal to the start
+LATERAL = np.array([0.0, 1.0, 0.0])  # orthogonal to APPROACH
+
+
+def approach_run(result: SimulationResult, along_m: np.ndarray, lateral_m: np.ndarray) -> SimulationResult:
+    """The COM at p(t) = GOAL_M + along(t) APPROACH + lateral(t) LATERAL, the realised goal at GOAL_M."""
+    position = GOAL_M + along_m[:, None] * APPROACH + lateral_m[:, None] * LATERAL
+    realised = dataclasses.replace(result.realised, goal_position_m=GOAL_M.copy())
+    return dataclasses.replace(edited(result, position_m=position), realised=realised)
+
+
+def test_the_overshoot_is_how_far_the_com_went_past_the_goal_along_the_approach(balance: SimulationResult) -> None:
+    """Start 0.5 m from the goal, dip 0.04 m past it with a 0.2 m sideways swing, end on the goal.
+
+    The overshoot is 0.04 m (the sideways swing does not count); the final error is that of the last
+    2 s, where the COM sits on the goal: 0.
+    """
+    T = balance.series.t_s.size
+    along = np.concatenate([np.linspace(0.5, -0.04, 60), np.linspace(-0.04, 0.0, 40), np.zeros(T - 100)])
+    lateral = np.zeros(T)
+    lateral[20:80] = 0.2 * np.sin(np.linspace(0.0, math.pi, 60))
+    m = compute_metrics(approach_run(balance, along, lateral))
+    assert m["position_overshoot_m"] == pytest.approx(0.04, abs=1e-12)
+    assert m["final_position_error_m"] == pytest.approx(0.0, abs=1e-12)
+    assert m["stable"] is True
+
+
+def test_a_run_that_never_passes_the_goal_has_no_overshoot(balance: SimulationResult) -> None:
+    """Approaching from 3 m without crossing the goal plane: overshoot 0 (not the distance, not a floor)."""
+    T = balance.series.t_s.size
+    along = np.concatenate([np.linspace(3.0, 0.0, 100), np.zeros(T - 100)])
+    m = compute_metrics(approach_run(balance, along, np.zeros(T)))
+    assert m["position_overshoot_m"] == 0.0
+
+
+def test_a_start_at_the_goal_measures_the_largest_distance_from_it(balance: SimulationResult) -> None:
+    """Start on the goal (span 0, no approach direction): the overshoot is max_t ||p0 - p_d|| = 0.3 m."""
+    T = balance.series.t_s.size
+    lateral = np.zeros(T)
+    lateral[40] = 0.3
+    m = compute_metrics(approach_run(balance, np.zeros(T), lateral))
+    assert m["position_overshoot_m"] == pytest.approx(0.3, abs=1e-12)
+
+
+def test_a_start_within_a_micrometre_of_the_goal_counts_as_at_the_goal(balance: SimulationResult) -> None:
+    """||p0(0) - p_d|| = 1e-6 m exactly is not a direction to measure along: max distance it is (0.3 m)."""
+    position = balance.series.position_m.copy()  # the goal is the origin
+    position[0] = [1e-6, 0.0, 0.0]
+    position[40] = [0.0, 0.3, 0.0]
+    assert np.linalg.norm(position[0] - balance.realised.goal_position_m) == 1e-6  # exactly the threshold
+    assert compute_metrics(edited(balance, position_m=position))["position_overshoot_m"] == pytest.approx(0.3,
+                                                                                                          abs=1e-12)
+
+
+def test_the_final_error_is_measured_from_the_goal_away_from_the_origin(balance: SimulationResult) -> None:
+    """A COM held 0.1 m beside a goal at (1, -2, 0.5) m: final error 0.1 m, stable (c1 = 0.15 m)."""
+    T = balance.series.t_s.size
+    m = compute_metrics(approach_run(balance, np.zeros(T), np.full(T, 0.1)))
+    assert m["final_position_error_m"] == pytest.approx(0.1, abs=1e-12)
+    assert m["stable"] is True
+
+
+def test_the_tube_excursion_is_the_largest_per_sample_ratio_away_from_the_origin(balance: SimulationResult) -> None:
+    """Nominal 0.12 m off at one sample (tube 0.3 m) and 0.09 m off at another (tube 0.1 m): max ratio 0.9.
+
+    The ratio is per sample ||p0 - p_bar|| / r_p, with the run 3.7 m from the origin.
+    """
+    T = balance.series.t_s.size
+    run = approach_run(balance, np.zeros(T), np.zeros(T))
+    nominal = run.series.position_m.copy()
+    nominal[30] += np.array([0.0, 0.12, 0.0])
+    nominal[60] += np.array([0.09, 0.0, 0.0])
+    tube = np.full(T, 0.3)
+    tube[60] = 0.1
+    m = compute_metrics(edited(run, nominal_position_m=nominal, tube_position_m=tube))
+    assert m["max_tube_excursion_ratio"] == pytest.approx(0.9, rel=1e-9)
+    tube[60] = 0.3  # now 0.12 / 0.3 at sample 30 is the largest
+    m = compute_metrics(edited(run, nominal_position_m=nominal, tube_position_m=tube))
+    assert m["max_tube_excursion_ratio"] == pytest.approx(0.4, rel=1e-9)
+
+
+def test_no_tube_means_a_null_tube_entry(balance: SimulationResult) -> None:
+    assert balance.tube is None
+    assert compute_metrics(balance)["tube"] is None
+
+
+# ---------------------------------------------------------------- bounds that are met exactly
+
+def test_a_margin_of_exactly_minus_the_tolerance_is_not_a_violation(balance: SimulationResult) -> None:
+    """Rate limit 1e-9 rad/s and ||omega0|| = 2e-9 rad/s: margin exactly -VIOLATION_TOLERANCE, on the set.
+
+    (Binary-exact: 1e-9 - 2e-9 is -1e-9 to the bit.) 3e-9 rad/s gives -2e-9, a violation.
+    """
+    data = copy.deepcopy(HOVER_STILL)
+    data["constraints"]["angular_rate_max_rad_s"] = VIOLATION_TOLERANCE
+    realised = dataclasses.replace(balance.realised, scenario=scenario_from_dict(data))
+    for rate, violated in ((2.0 * VIOLATION_TOLERANCE, False), (3.0 * VIOLATION_TOLERANCE, True)):
+        omega = np.zeros_like(balance.series.angular_velocity_rad_s)
+        omega[SAMPLE] = [rate, 0.0, 0.0]
+        m = compute_metrics(dataclasses.replace(edited(balance, angular_velocity_rad_s=omega), realised=realised))
+        assert m["constraints"]["angular_rate"]["min_margin"] == VIOLATION_TOLERANCE - rate
+        assert m["constraints"]["angular_rate"]["violated"] is violated
+        assert m["constraints_fulfilled"] is (not violated)
+
+
+def with_tolerances(result: SimulationResult, position_m: float, attitude_rad: float) -> SimulationResult:
+    sc = dataclasses.replace(result.realised.scenario, position_tolerance_m=position_m,
+                             attitude_tolerance_rad=attitude_rad)
+    return dataclasses.replace(result, realised=dataclasses.replace(result.realised, scenario=sc))
+
+
+def test_final_errors_equal_to_their_tolerances_are_stable(balance: SimulationResult) -> None:
+    """Problem 1's goal set is closed: ||p0 - p_d|| <= c1 and ||log(R_d^T R0)|| <= c2 at equality."""
+    k = balance.series.t_s.size - 50  # inside the settle window
+    position = balance.series.position_m.copy()
+    position[k] = [0.0, 0.0, 0.125]
+    rotation = balance.series.rotation.copy()
+    rotation[k] = balance.realised.goal_rotation @ exp_so3([0.0, 0.0, 0.0625])
+    run = edited(balance, position_m=position, rotation=rotation)
+    m = compute_metrics(run)
+    final_pos, final_att = m["final_position_error_m"], m["final_attitude_error_rad"]
+    assert final_pos == 0.125 and final_att == pytest.approx(0.0625, rel=1e-6)
+    assert compute_metrics(with_tolerances(run, final_pos, final_att))["stable"] is True
+    assert compute_metrics(with_tolerances(run, math.nextafter(final_pos, 0.0), final_att))["stable"] is False
+    assert compute_metrics(with_tolerances(run, final_pos, math.nextafter(final_att, 0.0)))["stable"] is False
+
+
+def test_the_settle_window_starts_1e_9_s_early_inclusive(balance: SimulationResult) -> None:
+    """A sample stamped exactly t_end - settle_window_s - 1e-9 (the round-off slack) is inside the window."""
+    sc = balance.realised.scenario
+    t = balance.series.t_s.copy()
+    k = int(np.argmax(t >= t[-1] - sc.settle_window_s - 1e-9))
+    t[k] = t[-1] - sc.settle_window_s - 1e-9
+    assert t[k - 1] < t[k] < t[k + 1]
+    position = balance.series.position_m.copy()
+    position[k] += np.array([0.0, 0.0, 0.5])
+    m = compute_metrics(edited(balance, t_s=t, position_m=position))
+    assert m["final_position_error_m"] == pytest.approx(0.5, abs=1e-9) and m["stable"] is False
+
+
+def test_a_run_ending_1e_6_s_short_of_its_duration_has_finished(balance: SimulationResult) -> None:
+    """The last sample at exactly duration_s - 1e-6 (the slack for the time stamps' round-off) counts as finished."""
+    t = balance.series.t_s.copy()
+    t[-1] = balance.realised.scenario.duration_s - 1e-6
+    assert compute_metrics(edited(balance, t_s=t))["stable"] is True
+    t[-1] = math.nextafter(balance.realised.scenario.duration_s - 1e-6, 0.0)
+    assert compute_metrics(edited(balance, t_s=t))["stable"] is False
+
+
+def test_an_empty_run_is_refused_with_exactly_its_message(balance: SimulationResult) -> None:
+    with pytest.raises(ValueError, match=r"^the run recorded no samples$"):
+        compute_metrics(dataclasses.replace(balance, series=balance.series.truncate(0)))
+
+
+# ---------------------------------------------------------------- vehicle attitude and Lemma 3 figures
+
+def test_the_vehicle1_attitude_error_is_of_the_first_vehicle_against_its_own_command(
+        balance: SimulationResult) -> None:
+    """Vehicle 2 commanded elsewhere (and following) leaves vehicle 1's error at 0; vehicle 1 off by 0.07 rad shows."""
+    cmd = balance.series.vehicle_rotation_cmd.copy()
+    actual = balance.series.vehicle_rotation.copy()
+    cmd[:, 1] = cmd[:, 1] @ exp_so3([0.3, 0.0, 0.0])
+    actual[:, 1] = cmd[:, 1]
+    run = edited(balance, vehicle_rotation_cmd=cmd, vehicle_rotation=actual)
+    assert compute_metrics(run)["max_vehicle1_attitude_error_rad"] == pytest.approx(0.0, abs=1e-6)
+    actual[SAMPLE, 0] = cmd[SAMPLE, 0] @ exp_so3([0.0, 0.07, 0.0])
+    run = edited(balance, vehicle_rotation_cmd=cmd, vehicle_rotation=actual)
+    assert compute_metrics(run)["max_vehicle1_attitude_error_rad"] == pytest.approx(0.07, rel=1e-6)
+
+
+def test_half_turns_with_round_off_measure_pi(balance: SimulationResult) -> None:
+    """Half-turns about seeded random axes: traces a few ulp below -1 still give an angle of pi, never NaN."""
+    from mavts_plant.study.metrics import rotation_angle_rad
+
+    rng = np.random.default_rng(7)
+    axes = rng.normal(size=(64, 3))
+    R = np.array([exp_so3(math.pi * a / np.linalg.norm(a)) for a in axes])
+    assert np.any(np.trace(R, axis1=1, axis2=2) < -1.0), "the sample must hold traces below -1"
+    angles = rotation_angle_rad(R)
+    np.testing.assert_allclose(angles, math.pi, atol=1e-7)
+
+
+def test_one_tilted_value_in_1806_leaves_the_p99_at_zero(balance: SimulationResult) -> None:
+    """One vehicle off for one sample of 301 (1 of 1806 values): p99 is 0, the max is the chord 2 sin(a/2)."""
+    angle = 0.05
+    m = compute_metrics(tilted_vehicle(balance, slice(150, 151), angle))["attitude_tracking"]
+    assert m["delta_R_p99"] == pytest.approx(0.0, abs=1e-12)
+    assert m["delta_R_max"] == pytest.approx(2.0 * math.sin(angle / 2.0), rel=1e-9)
+
+
+def test_the_window_length_is_independent_of_the_time_origin(balance: SimulationResult) -> None:
+    """The same run stamped from t = 10 s: the windows still span 28 and 67 samples of 0.01 s."""
+    angle = 0.05
+    late = edited(balance, t_s=balance.series.t_s + 10.0)
+    m = compute_metrics(tilted_vehicle(late, slice(150, 151), angle))["attitude_tracking"]
+    force, torque = tracking_error_at(balance, 150, angle)
+    assert m["force_error_window_max_N"] == pytest.approx(force / 28.0, rel=1e-9)
+    assert m["torque_error_window_max_Nm"] == pytest.approx(torque / 67.0, rel=1e-9)
+
+
+def test_a_run_sampled_coarser_than_the_windows_uses_one_sample_windows(balance: SimulationResult) -> None:
+    """Samples 1 s apart (longer than 0.28 s and 0.67 s): each window is one sample, the means are the values."""
+    angle = 0.05
+    coarse = edited(balance, t_s=np.arange(balance.series.t_s.size, dtype=float))
+    m = compute_metrics(tilted_vehicle(coarse, slice(150, 151), angle))["attitude_tracking"]
+    force, torque = tracking_error_at(balance, 150, angle)
+    assert m["force_error_window_max_N"] == pytest.approx(force, rel=1e-9)
+    assert m["torque_error_window_max_Nm"] == pytest.approx(torque, rel=1e-9)
+
+
+def test_the_torque_equivalent_delta_R_for_short_arms_and_for_none(balance: SimulationResult) -> None:
+    """Arms scaled to 0.2 of the paper's (sum 0.596 m < 1 m): L_tau / (sum |l_i| T_m); all joints at the COM: null."""
+    angle = 0.05
+    short_arms = dataclasses.replace(balance, joint_offsets_m=0.2 * balance.joint_offsets_m)
+    m = compute_metrics(tilted_vehicle(short_arms, slice(100, 200), angle))["attitude_tracking"]
+    arms = float(np.sum(np.linalg.norm(short_arms.joint_offsets_m, axis=1)))
+    assert arms == pytest.approx(0.2 * (0.35 * 2 + 4 * math.hypot(0.35, 0.45)), rel=1e-6) and arms < 1.0
+    _, torque = tracking_error_at(short_arms, 150, angle)
+    assert m["torque_error_window_max_Nm"] == pytest.approx(torque, rel=1e-9)
+    assert m["delta_R_equivalent_torque"] == pytest.approx(torque / (arms * balance.max_thrust_N), rel=1e-9)
+    at_com = dataclasses.replace(balance, joint_offsets_m=np.zeros_like(balance.joint_offsets_m))
+    m = compute_metrics(tilted_vehicle(at_com, slice(100, 200), angle))["attitude_tracking"]
+    assert m["torque_error_max_Nm"] == 0.0 and m["delta_R_equivalent_torque"] is None
+    assert m["delta_R_equivalent_force"] > 0.0
