@@ -180,6 +180,19 @@ def test_the_codec_uses_the_database_it_is_given() -> None:
         only_tick.encode(Kind.SP_ATT, 3, 0, (1.0, 0.0, 0.0, 0.0))
 
 
+def test_an_integer_factor_other_than_one_scales_the_decoded_value() -> None:
+    """TICK with factor 2 (physical 16006 = raw 8003, CNT = 8003 mod 16 = 3): the frame holds 8003 and decodes to
+    16006, an int, as cantools decodes it."""
+    dbc = tick_dbc().replace("(1,0) [0|65535]", "(2,0) [0|131070]")
+    database = cantools.database.load_string(dbc, strict=True)
+    doubled = FrameCodec(database)
+    arbitration_id, data = doubled.encode(Kind.TICK, 15, 3, (16006,))
+    assert data == frame_bytes(TICK_ID, 4, [(8, 4, 3), (12, 16, 8003)])
+    decoded = doubled.decode(arbitration_id, data).values
+    assert decoded == (16006,) and type(decoded[0]) is int
+    assert database.decode_message(arbitration_id, data)["TICK"] == 16006
+
+
 @pytest.mark.parametrize("dbc, message", [
     (tick_dbc(frame_id=48, name="SP_ATT_V00"), "DBC message SP_ATT_V00 (0x030) is not in the id plan"),
     (tick_dbc(dlc=5), "DBC message TICK_ALL has DLC 5, protocol says 4"),
