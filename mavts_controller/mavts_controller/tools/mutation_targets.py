@@ -45,7 +45,7 @@ _TABLE = (
     ("allocation", ("mavts_controller/allocation.py",), ("test_allocation.py", "test_blind_spots_allocation.py")),
     ("feedback", ("mavts_controller/feedback.py",), ("test_feedback.py", "test_blind_spots_feedback.py")),
     ("tube", ("mavts_controller/tube.py", "mavts_controller/wrench_set.py"),
-     ("test_tube.py", "test_wrench_set.py", "test_blind_spots_tube.py")),
+     ("test_tube.py", "test_wrench_set.py", "test_blind_spots_tube.py", "test_blind_spots_wrench_set.py")),
     ("terminal", ("mavts_controller/mpc/terminal.py", "mavts_controller/terminal.py"),
      ("test_terminal.py", "test_blind_spots_terminal.py", "test_nmpc.py::test_saturation_projects_each_factor")),
     ("nmpc_acceptance", ("mavts_controller/mpc/nominal_mpc.py",),
