@@ -341,7 +341,9 @@ class VehicleEndpoint(EndpointBase):
         return self.vertical_velocity_m_s
 
     def failsafe_phase(self, now_s: float) -> DescentPhase | None:
-        """Phase of the controlled descent; None when not in failsafe or without it (thrust fraction)."""
+        """Phase of the controlled descent as of the last :meth:`output` or :meth:`failsafe_setpoint` (the descent
+        advances when its thrust is computed, so call this after them); None when not in failsafe or without it
+        (thrust fraction)."""
         if self.update(now_s) != NodeMode.FAILSAFE or self.hover_share.thrust_n is None or \
                 self._velocity(now_s) is None:
             return None
