@@ -361,3 +361,39 @@ def test_a_state_on_the_inflated_sphere_is_refused(mpc: NominalMpc, monkeypatch:
                              tilt_band=(-1.0, 1.0))
     mpc.check_admissible(nm.pack_state([2.750001, 2.0, 3.0], R, np.zeros(3), np.zeros(3)), "x0",
                          tilt_band=(-1.0, 1.0))
+
+
+class RecordingBackend(ScriptedBackend):
+    """A scripted back end that also records the time budget [s] each solve is given, and answers with a
+    stated convergence record (converged flag, step norm ‖Δw‖∞)."""
+
+    def __init__(self, converged: bool, step_norm: float) -> None:
+        super().__init__()
+        self.budgets: list[float] = []
+        self.converged, self.step_norm = converged, step_norm
+
+    def solve(self, guess, p, lbw, ubw, iterations, budget) -> BackendResult:
+        self.budgets.append(budget)
+        w = super().solve(guess, p, lbw, ubw, iterations, budget).w
+        return BackendResult(w, True, "converged", 3, 0.0, self.step_norm, self.converged)
+
+
+@pytest.mark.parametrize("converged, step_norm", [(True, 4e-4), (False, 0.25)])
+def test_the_cold_start_has_no_budget_and_the_status_reports_convergence(
+        mpc: NominalMpc, monkeypatch: pytest.MonkeyPatch, converged: bool, step_norm: float) -> None:
+    """The cold start (initialisation) iterates without a time budget; every warm solve gets budget_s (0.0625 s
+    here). Each solution's extra carries the back end's converged flag, its step norm and the configured step
+    tolerance, which the controller status reports."""
+    mpc.reset()
+    backend = RecordingBackend(converged, step_norm)
+    monkeypatch.setattr(mpc, "backend", backend)
+    monkeypatch.setattr(mpc, "config", dataclasses.replace(mpc.config, time_budget_s=0.0625))
+    try:
+        solutions = [mpc.solve(start_state(), GOAL, t) for t in (0.0, 0.1)]
+    finally:
+        mpc.reset()
+    assert backend.budgets == [math.inf, 0.0625]
+    for sol in solutions:
+        assert sol.extra["converged"] is converged
+        assert sol.extra["step_norm"] == step_norm
+        assert sol.extra["step_tolerance"] == mpc.config.step_tolerance
