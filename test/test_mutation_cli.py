@@ -141,3 +141,16 @@ def test_a_mutants_tests_run_fastest_first(pytester: pytest.Pytester, monkeypatc
     result = pytester.runpytest_inprocess("-p", "support.mutation_order", "-v", "-p", "no:cacheprovider")
     ran = [line.split("::")[1].split()[0] for line in result.outlines if "::test_" in line and "PASSED" in line]
     assert ran == expected
+
+
+def test_the_survivors_kept_in_the_score_are_survivors_of_the_measured_run() -> None:
+    """Every ``* `NAME`: reason`` line of docs/mutation.md names a mutant that survived the run the JSON holds
+    (and is counted as not killed there), so the list cannot go stale."""
+    import json
+    import re
+
+    kept = re.findall(r"^\* `([^`]+__mutmut_\d+)`: \S", mutation.EQUIVALENTS_DOC.read_text(encoding="utf-8"), re.M)
+    assert kept, "the doc lists no kept survivors"
+    report = json.loads((REPO / "docs" / "results" / "mutation.json").read_text(encoding="utf-8"))
+    status = {s["name"]: s["status"] for m in report["modules"].values() for s in m["survivors"]}
+    assert {name: status.get(name) for name in kept} == {name: "survived" for name in kept}

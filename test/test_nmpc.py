@@ -21,6 +21,7 @@ from mavts_controller.state import LoadReference
 from scipy.spatial import HalfspaceIntersection
 
 from mavts_controller import solver_cache
+from support.scopes import shared_scope
 
 SEED = 20261213
 # the paper_6quad numbers, so this module and test_algorithm share one compiled solver
@@ -52,7 +53,7 @@ MODEL = NominalModel(M_T, M_INERTIA, G)
 NO_BUDGET = MpcConfig(time_budget_s=math.inf)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope=shared_scope)  # built per test in mutmut's coverage pass (docs/mutation.md)
 def mpc() -> NominalMpc:
     return NominalMpc(MODEL, constraints(), weights(), NO_BUDGET)
 

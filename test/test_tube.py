@@ -10,13 +10,14 @@ from mavts_controller.lipschitz import eta1, eta2, lipschitz_L1, lipschitz_L3
 from mavts_controller.so3 import attitude_error, exp_so3
 from mavts_controller.tube import compute_tube, disturbance_budget, second_order_l1_norms, tightened_sets, tube_analysis
 from mavts_controller.wrench_set import admissible_wrench_set
+from support.scopes import shared_scope
 
 SEED = 23
 DT_S = 1e-3
 E3 = np.array([0.0, 0.0, 1.0])
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope=shared_scope)  # built per test in mutmut's coverage pass (docs/mutation.md)
 def six(paper_airframe, paper_model):
     ws = admissible_wrench_set(paper_model, paper_airframe)
     return paper_airframe, paper_model, ws, tube_analysis(paper_model, paper_airframe, ws)
