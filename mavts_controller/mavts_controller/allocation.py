@@ -56,8 +56,8 @@ ARMIJO_C = 1e-4
 ARMIJO_MAX_HALVINGS = 30
 GRADIENT_DROP = 0.5  # accepted decrease of |grad| when theta's decrease is below rounding
 REGULARISED_RHO = 1e4  # weight of the wrench error in the infeasible fallback
-TORQUE_WEIGHT_M = 0.5  # 1 N m of torque error counts like (1/0.5 m) N of force error
-MIN_THRUST_FOR_DIRECTION_N = 1e-6  # below: keep the vehicle at its home attitude
+TORQUE_WEIGHT_M = 0.5  # regulariser weight w of the torque rows: 1 N m of torque error counts like w^2 = 0.25 N of force error
+MIN_THRUST_FOR_DIRECTION_N = 1e-6  # at or below: keep the vehicle at its home attitude
 
 
 @dataclass(frozen=True)
@@ -315,7 +315,7 @@ def vehicle_commands(
     Sign decision: (46) as printed, ``b2 = c x b3``, gives a level vehicle the
     heading psi + pi (b1 = (-cos psi, -sin psi, 0)); ``b3 x c`` gives b1 along
     the projection of c, i.e. heading psi, as in geometric control.
-    A vehicle with ``T_i`` below ``MIN_THRUST_FOR_DIRECTION_N`` keeps ``b3 = R0 e3``.
+    A vehicle with ``T_i`` at or below ``MIN_THRUST_FOR_DIRECTION_N`` keeps ``b3 = R0 e3``.
     """
     R0 = np.asarray(R0, dtype=float)
     Y = result.thrust_vectors_N
