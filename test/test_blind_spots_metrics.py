@@ -21,7 +21,7 @@ import pytest
 from mavts_controller.so3 import exp_so3
 from mavts_controller.tube import TubeRadii
 from mavts_plant.scenario import scenario_from_dict
-from mavts_plant.study.metrics import VIOLATION_TOLERANCE, compute_metrics
+from mavts_plant.study.metrics import VIOLATION_TOLERANCE, compute_metrics, tube_excursions
 from mavts_plant.study.simulator import SimulationResult
 from test_simulator import HOVER_STILL, _hold_run
 
@@ -509,3 +509,59 @@ def test_the_torque_equivalent_delta_R_for_short_arms_and_for_none(balance: Simu
     m = compute_metrics(tilted_vehicle(at_com, slice(100, 200), angle))["attitude_tracking"]
     assert m["torque_error_max_Nm"] == 0.0 and m["delta_R_equivalent_torque"] is None
     assert m["delta_R_equivalent_force"] > 0.0
+
+
+# --------------------------------------------------------------------------- every tube of (41), Remark 2's U_w
+def with_tubes(result: SimulationResult, attitude: dict[int, tuple[float, float]] | None = None,
+               velocity: dict[int, float] | None = None, margins: dict[int, tuple[float, float, float]] | None = None
+               ) -> SimulationResult:
+    """``result`` with the tube series set sample by sample, NaN (no tube-MPC diagnostics) elsewhere.
+
+    ``attitude``: sample -> (angle of R_bar0^T R0 [rad] about e1, attitude tube L_R); ``velocity``: sample ->
+    velocity and rate tube ratio; ``margins``: sample -> margins of u_0,d in U_w (horizontal, vertical [N],
+    torque [N m])."""
+    n = len(result.series.rotation)
+    nominal = np.full((n, 3, 3), np.nan)
+    tube_attitude, ratio, margin = np.full(n, np.nan), np.full(n, np.nan), np.full((n, 3), np.nan)
+    for k, (angle, radius) in (attitude or {}).items():
+        nominal[k] = result.series.rotation[k] @ exp_so3(np.array([angle, 0.0, 0.0])).T
+        tube_attitude[k] = radius
+    for k, value in (velocity or {}).items():
+        ratio[k] = value
+    for k, value in (margins or {}).items():
+        margin[k] = value
+    return edited(result, nominal_rotation=nominal, tube_attitude=tube_attitude, velocity_tube_ratio=ratio,
+                  rate_tube_ratio=2.0 * ratio, wrench_margin=margin)
+
+
+def test_the_attitude_tube_ratio_is_the_angle_over_asin_of_the_radius(balance: SimulationResult) -> None:
+    """||log(R_bar^T R)|| / asin(L_R): 0.06 rad in a tube of 0.2 is 0.06 / asin(0.2); a radius above 1 is read
+    as 1 (asin 1 = pi/2); a radius at or below 0 is no tube, skipped like a sample without one (no warning)."""
+    inside = tube_excursions(with_tubes(balance, attitude={10: (0.06, 0.2), 11: (0.0, 0.0), 12: (0.01, 0.3)}))
+    assert inside["max_attitude_tube_excursion_ratio"] == pytest.approx(0.06 / math.asin(0.2), rel=1e-9)
+    wide = tube_excursions(with_tubes(balance, attitude={10: (1.0, 1.5), 11: (0.06, 0.2)}))
+    assert wide["max_attitude_tube_excursion_ratio"] == pytest.approx(1.0 / (0.5 * math.pi), rel=1e-9)
+    for radius in (0.0, -0.1):
+        no_tube = tube_excursions(with_tubes(balance, attitude={10: (0.06, radius)}))
+        assert no_tube["max_attitude_tube_excursion_ratio"] is None, radius
+
+
+def test_the_velocity_and_rate_tube_ratios_are_their_largest_finite_values(balance: SimulationResult) -> None:
+    m = tube_excursions(with_tubes(balance, velocity={10: 0.3, 11: 1.7, 12: 0.9}))
+    assert m["max_velocity_tube_excursion_ratio"] == 1.7
+    assert m["max_angular_velocity_tube_excursion_ratio"] == 3.4
+    none = tube_excursions(with_tubes(balance))
+    assert none["max_velocity_tube_excursion_ratio"] is None and none["max_attitude_tube_excursion_ratio"] is None
+
+
+def test_a_wrench_outside_U_w_is_counted_per_tick_beyond_the_tolerance(balance: SimulationResult) -> None:
+    """Five ticks with margins: 3 N and 4 N outside the cylinder (5 N away), 2e-9 N m outside the ball, exactly
+    the 1e-9 tolerance outside the ball, exactly 1e-9 N outside the cylinder, and inside: 2 of 5 are outside,
+    at worst 5 N and 2e-9 N m. Without diagnostics there is nothing to count."""
+    margins = {10: (-3.0, -4.0, 0.5), 11: (1.0, 1.0, -2e-9), 12: (1.0, 1.0, -VIOLATION_TOLERANCE),
+               13: (-VIOLATION_TOLERANCE, 1.0, 1.0), 14: (2.0, 2.0, 2.0)}
+    m = tube_excursions(with_tubes(balance, margins=margins))
+    assert m["wrench_outside_admissible_fraction"] == 0.4
+    assert m["max_wrench_outside_admissible"] == {"force_N": 5.0, "torque_Nm": 2e-9}
+    none = tube_excursions(with_tubes(balance))
+    assert none["wrench_outside_admissible_fraction"] is None and none["max_wrench_outside_admissible"] is None

@@ -107,10 +107,12 @@ def tube_excursions(result: SimulationResult) -> dict[str, Any]:
     Ratios > 1 leave that tube. The attitude ratio is ||log(R_bar0^T R0)|| / asin(L_R) (the tube
     ||e|| = sin(theta) <= L_R as an angle); velocity and rate ratios are the controller's own
     (``ControlDiagnostics.velocity_tube_ratio``, ``rate_tube_ratio``), as is the margin of u_0,d in
-    U_w. A wrench counts as outside at a margin below ``-VIOLATION_TOLERANCE``.
+    U_w. A wrench counts as outside at a margin below ``-VIOLATION_TOLERANCE``. Samples without the
+    tube-MPC's diagnostics (NaN) and samples whose attitude radius is at or below 0 (no tube to measure
+    against: an infinite or undefined ratio) are skipped.
     """
     s = result.series
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore"):
         angle = rotation_angle_rad(np.einsum("tji,tjk->tik", s.nominal_rotation, s.rotation))
         attitude = angle / np.arcsin(np.clip(s.tube_attitude, 0.0, 1.0))
     force, torque = wrench_outside(s.wrench_margin)
