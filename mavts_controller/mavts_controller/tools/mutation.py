@@ -30,8 +30,9 @@ this run replace their entries in an existing FILE and the overall figures
 are recomputed over all its modules (so the modules can run one at a time).
 Each module's ``cpu_s`` is the CPU time of mutmut and its test processes,
 ``wall_s`` the elapsed time and ``load_average_1min_before`` the machine's
-load when it started; on a quiet 2-core machine with ``--jobs 2`` the run
-takes about ``cpu_s / 2``, the figure ``mutation_projected_quiet_2core_s``.
+load when it started; ``mutation_wall_s`` is the sum of the modules' wall times (the
+run's length when they ran in one run), and on a quiet 2-core machine with ``--jobs 2``
+the run takes about ``cpu_s / 2``, the figure ``mutation_projected_quiet_2core_s``.
 """
 from __future__ import annotations
 
@@ -244,6 +245,8 @@ def summary(modules: dict[str, dict[str, Any]]) -> dict[str, Any]:
     for name, m in modules.items():
         figures[f"mutation_score_{name}_percent"] = {"value": m["score_percent"], "unit": "%", "target": target}
     cpu_s = sum(m["cpu_s"] for m in modules.values())
+    figures["mutation_wall_s"] = {"value": sum(m["wall_s"] for m in modules.values()), "unit": "s",
+                                  "target": "<= 1200 (all modules in one run, --jobs 2)"}
     figures["mutation_projected_quiet_2core_s"] = {"value": cpu_s / 2.0, "unit": "s", "target": "<= 1200"}
     return {"figures": figures, "mutmut_version": importlib.metadata.version("mutmut"),
             "mutants": sum(m["mutants"] for m in modules.values()), "killed": killed, "modules": modules}
