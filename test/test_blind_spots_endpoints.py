@@ -69,16 +69,26 @@ def test_each_receive_error_is_counted_and_the_count_is_returned() -> None:
         bus.shutdown()
 
 
+@pytest.fixture
+def frozen_clocks(monkeypatch: pytest.MonkeyPatch) -> tuple[float, float]:
+    """The endpoints' clocks held still: wall 1000.0 s, monotonic 10.0 s (bus stamps are wall time)."""
+    from types import SimpleNamespace
+
+    from mavts_swarmlink import endpoint_base
+    monkeypatch.setattr(endpoint_base, "time", SimpleNamespace(time=lambda: 1000.0, monotonic=lambda: 10.0))
+    return 1000.0, 10.0
+
+
 @pytest.mark.parametrize("rx_timestamps", [False, True])
-def test_a_frame_is_judged_at_now_unless_its_receive_time_is_asked_for(rx_timestamps: bool) -> None:
-    """A heartbeat received 0.3 s before the poll: at its receive time with ``rx_timestamps``, else at now."""
-    now = time.monotonic()
-    bus = QueueBus([heartbeat(0, time.time() - 0.3)])
+def test_a_frame_is_judged_at_now_unless_its_receive_time_is_asked_for(rx_timestamps: bool,
+                                                                       frozen_clocks: tuple[float, float]) -> None:
+    """A heartbeat stamped 0.25 s before the poll: at its receive time with ``rx_timestamps``, else at now."""
+    wall, now = frozen_clocks
+    bus = QueueBus([heartbeat(0, wall - 0.25)])
     try:
         vehicle = VehicleEndpoint(VehicleConfig(1), bus=bus)
         assert vehicle.poll(now, rx_timestamps=rx_timestamps) == []
-        expected = now - 0.3 if rx_timestamps else now
-        assert vehicle.load_heartbeat_time_s == pytest.approx(expected, abs=0.05)
+        assert vehicle.load_heartbeat_time_s == (now - 0.25 if rx_timestamps else now)
     finally:
         bus.shutdown()
 
@@ -190,10 +200,10 @@ def test_a_receive_stamp_exactly_the_age_limit_old_is_trusted(monkeypatch: pytes
     assert receive_time_s(can.Message(arbitration_id=0x80, timestamp=1000.75), 10.0) == 10.0  # future: now
 
 
-def test_receive_all_judges_frames_at_now_unless_told_otherwise() -> None:
-    """``receive_all`` without ``rx_timestamps``: a heartbeat stamped 0.3 s ago counts at now."""
-    now = time.monotonic()
-    bus = QueueBus([heartbeat(0, time.time() - 0.3)])
+def test_receive_all_judges_frames_at_now_unless_told_otherwise(frozen_clocks: tuple[float, float]) -> None:
+    """``receive_all`` without ``rx_timestamps``: a heartbeat stamped 0.25 s ago counts at now."""
+    wall, now = frozen_clocks
+    bus = QueueBus([heartbeat(0, wall - 0.25)])
     try:
         vehicle = VehicleEndpoint(VehicleConfig(1), bus=bus)
         assert vehicle.receive_all(now, 10) == 1
