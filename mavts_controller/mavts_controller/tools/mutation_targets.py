@@ -41,8 +41,9 @@ _TABLE = (
     ("swarmlink_endpoints", ("mavts_swarmlink/endpoint_base.py", "mavts_swarmlink/load_link.py",
                              "mavts_swarmlink/vehicle_endpoint.py"),
      ("test_swarmlink_endpoints.py", "test_swarmlink_integrity.py", "test_blind_spots_endpoints.py",
-      "test_failsafe_descent.py")),
-    ("allocation", ("mavts_controller/allocation.py",), ("test_allocation.py", "test_blind_spots_allocation.py")),
+      "test_blind_spots_vehicle_endpoint.py", "test_failsafe_descent.py")),
+    ("allocation", ("mavts_controller/allocation.py",),
+     ("test_allocation.py", "test_blind_spots_allocation.py", "test_blind_spots_allocation_solver.py")),
     ("feedback", ("mavts_controller/feedback.py",), ("test_feedback.py", "test_blind_spots_feedback.py")),
     ("tube", ("mavts_controller/tube.py", "mavts_controller/wrench_set.py"),
      ("test_tube.py", "test_wrench_set.py", "test_blind_spots_tube.py", "test_blind_spots_wrench_set.py")),
@@ -53,7 +54,7 @@ _TABLE = (
     ("attitude", ("mavts_controller/attitude_control.py",), ("test_attitude_control.py", "test_blind_spots_attitude.py")),
     ("decision", ("mavts_controller/decision.py",), ("test_decision.py", "test_blind_spots_decision.py")),
     ("metrics", ("mavts_plant/study/metrics.py",),
-     ("test_blind_spots_metrics.py", *(f"test_simulator.py::{t}" for t in (
+     ("test_blind_spots_metrics.py", "test_blind_spots_metrics_tubes.py", *(f"test_simulator.py::{t}" for t in (
          "test_static_balance_metrics_are_exact", "test_disturbed_open_loop_is_not_stable_and_is_seeded",
          "test_attitude_tracking_metrics_measure_lemma_3", "test_baseline_crosses_the_paper_obstacle")))),
     ("campaign", ("mavts_plant/study/campaign_results.py", "mavts_plant/study/campaign.py"),
