@@ -54,7 +54,7 @@ def test_a_control_path_child_runs_under_sched_fifo() -> None:
     assert out.stdout.split() == [str(os.SCHED_OTHER), "0"]
 
 
-YIELD = ("import os; from mavts_controller.mpc.worker import yield_to_the_feedback_path as y; "
+YIELD = ("import os; from mavts_controller.scheduling import yield_one_priority as y; "
          "r = y(); print(r, os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)")
 
 

@@ -21,8 +21,8 @@ from std_msgs.msg import String
 
 from mavts_bringup.faults.hil_support import (child_env, client_node, conclude, executable, node_process,
                                               rss_kib, spin_for, spin_until)
-from mavts_bringup.node_processes import claim_domain_id
 from mavts_bringup.faults.model import FaultContext, FaultResult
+from mavts_bringup.node_processes import claim_domain_id
 from mavts_msgs.msg import FlightMode, LoadReference, LoadState
 from mavts_msgs.srv import SetMode
 

@@ -48,7 +48,7 @@ def drive(ctx: FaultContext, inject: Callable[[int, object], object | None] | No
     from mavts_controller.nodes.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS
     from mavts_msgs.msg import ControllerStatus, FlightMode, LoadReference, LoadState, VehicleSetpointArray
 
-    domain = claim_domain_id()  # the caller's private domain (the tests give one), else one of this process's own
+    domain = claim_domain_id()  # the caller's private domain (the tests give one), else one this process holds
     env = child_env(domain)
     command = [executable("mavts_controller", "controller", env), "--ros-args", "-p", "tilt_cos_min:=0.95",
                "-p", "tilt_cos_max:=1.0"]

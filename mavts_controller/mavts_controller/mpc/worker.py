@@ -57,23 +57,14 @@ class MpcResult:
     error: str = ""
 
 
-def yield_to_the_feedback_path() -> int | None:
-    """Under SCHED_FIFO, drop this process one priority below its parent's (:func:`yield_one_priority`).
-
-    Rate-monotonic order: the 100 Hz feedback path (plant -> controller ->
-    Swarmlink) must be able to preempt the 10 Hz planner. At equal
-    SCHED_FIFO priority a solve (1.5-6 ms) keeps its core while a
-    control-path process that wakes up waits for a free one. (On the 2-core
-    test machine the HIL jitter does not change measurably: docs/hil.md.)
-    """
-    return yield_one_priority()
-
-
 def _serve(spec: ControllerSpec, requests, results) -> None:
     # Ctrl-C reaches the whole process group; the parent node stops the worker
     # through its queue (or the worker ends with its parent: daemon process).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    yield_to_the_feedback_path()
+    # Rate-monotonic order: under SCHED_FIFO the 100 Hz feedback path (plant -> controller -> Swarmlink)
+    # must preempt the 10 Hz planner; at equal priority a solve (1.5-6 ms) keeps its core while a
+    # control-path process that wakes up waits for a free one. So one priority below the parent.
+    yield_one_priority()
     try:
         controller = build_tube_mpc(spec)
     except Exception as error:  # reported to the parent, which refuses to start
