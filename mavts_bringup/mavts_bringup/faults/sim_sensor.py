@@ -37,6 +37,12 @@ STOP_DETECTION_BOUND_S = 0.25
 """A stopped stream is ``state_timeout_s`` (0.1 s) without a sample, reported by the next status (0.1 s)."""
 
 
+def _stamp_ns(stamp) -> int:
+    """A stamp as integer nanoseconds: the identity of a sample (as a float of seconds since the epoch a stamp
+    has a resolution of about 0.24 us, so two samples a few hundred ns apart would compare equal)."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
 def _stamp_s(stamp) -> float:
     return stamp.sec + 1e-9 * stamp.nanosec
 
@@ -52,14 +58,15 @@ def drive(ctx: FaultContext, inject: Callable[[int, object], object | None] | No
     env = child_env(domain)
     command = [executable("mavts_controller", "controller", env), "--ros-args", "-p", "tilt_cos_min:=0.95",
                "-p", "tilt_cos_max:=1.0"]
-    seen: dict = {"status": [], "setpoints": [], "sent": [], "corrupt_stamps": set(), "window": None}
+    seen: dict = {"status": [], "setpoints": [], "sent": [], "corrupt_stamps": set(), "good_stamps": set(),
+                  "window": None}
     with node_process(command, env, ctx.out_dir / "controller.log") as process, \
             client_node("fault_sensor_injector", domain) as (node, executor):
         now = lambda: time.monotonic()  # noqa: E731 - the rows' one time base
         node.create_subscription(ControllerStatus, "controller/status", lambda m: seen["status"].append((now(), m)),
                                  DIAGNOSTIC_QOS)
         node.create_subscription(VehicleSetpointArray, "controller/setpoints",
-                                 lambda m: seen["setpoints"].append((now(), _stamp_s(m.load_state_stamp))),
+                                 lambda m: seen["setpoints"].append((now(), _stamp_ns(m.load_state_stamp))),
                                  CONTROL_QOS)
         state_pub = node.create_publisher(LoadState, "load/state", CONTROL_QOS)
         ref_pub = node.create_publisher(LoadReference, "reference", COMMAND_QOS)
@@ -76,8 +83,10 @@ def drive(ctx: FaultContext, inject: Callable[[int, object], object | None] | No
                 message = inject(k, message)
                 if message is None:
                     return
-                seen["corrupt_stamps"].add(_stamp_s(message.header.stamp))
+                seen["corrupt_stamps"].add(_stamp_ns(message.header.stamp))
                 seen["sent"].append(now())
+            else:
+                seen["good_stamps"].add(_stamp_ns(message.header.stamp))
             state_pub.publish(message)
 
         node.create_timer(PERIOD_S, publish)
@@ -117,7 +126,9 @@ def _judge(name: str, ctx: FaultContext, seen: dict, reasons: tuple[str, ...], s
                        and m.state_rejection_reason in reasons), None)
         bound = DETECTION_BOUND_S
     detection = None if report is None else report[0] - (seen["sent"][0] if seen["sent"] and not stopped else t0)
-    used_corrupt = sum(1 for _, stamp in seen["setpoints"] if stamp in seen["corrupt_stamps"])
+    # a delayed sample's stamp may equal a good sample's to the nanosecond: such a setpoint proves nothing
+    corrupt = seen["corrupt_stamps"] - seen["good_stamps"]
+    used_corrupt = sum(1 for _, stamp in seen["setpoints"] if stamp in corrupt)
     during = [t for t, _ in seen["setpoints"] if t0 + 0.03 <= t < t1]  # after a transport time's grace
     hold = stopped or any(m.fallback == ControllerStatus.FALLBACK_HOLD and "in a row" in m.fallback_reason
                           for _, m in status if t0 <= _ < t1 + 0.2)
