@@ -10,7 +10,7 @@ from ros_harness import node_under_test, spin_until  # first: fails this module,
 from mavts_controller.nodes.node_params import COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS
 
 from mavts_msgs.msg import (ControllerStatus, FlightMode, LoadReference, LoadState, NominalTrajectory,
-                            VehicleSetpointArray)
+                            VehicleSetpointArray, VehicleTelemetry, VehicleTelemetryArray)
 
 START_TIMEOUT_S = 300.0  # a first start compiles the NMPC (cached afterwards)
 TIMEOUT_S = 20.0
@@ -23,6 +23,17 @@ def resting_state(stamp) -> LoadState:
     message.header.stamp = stamp
     message.header.frame_id = "world"
     message.pose.orientation.w = 1.0
+    return message
+
+
+def telemetry(status: int, n: int = 3) -> VehicleTelemetryArray:
+    """Every vehicle level, reporting ``status`` (VehicleTelemetry.STATUS_* bits)."""
+    message = VehicleTelemetryArray()
+    message.header.frame_id = "world"
+    for vehicle_id in range(1, n + 1):
+        vehicle = VehicleTelemetry(vehicle_id=vehicle_id, status=status)
+        vehicle.attitude.w = 1.0
+        message.vehicles.append(vehicle)
     return message
 
 
@@ -81,6 +92,22 @@ def test_controller_contract(ros_env: dict[str, str], tmp_path: Path) -> None:
         assert recent[-1][1].load_state_stamp is not None
         assert status[-1].mpc_solves >= 3 and status[-1].mode.mode == FlightMode.TAKEOFF
         assert len(nominal[-1].poses) == 8 and nominal[-1].tube.position_m > 0.0
+
+        # Every vehicle in its failsafe (none tracks the setpoints): each plan starts from the measured state
+        # again; once they report ARMED, one more does (the hand-back) and then the nominal runs on.
+        telemetry_pub = node.create_publisher(VehicleTelemetryArray, "/c/vehicles/telemetry", CONTROL_QOS)
+        failsafe = node.create_timer(0.04, lambda: telemetry_pub.publish(telemetry(VehicleTelemetry.STATUS_FAILSAFE)))
+        started = status[-1].nominal_initialisations
+        assert spin_until(executor, lambda: status[-1].nominal_initialisations >= started + 4, TIMEOUT_S), \
+            f"{status[-1].nominal_initialisations - started} nominals from the measured state in failsafe"
+        node.destroy_timer(failsafe)
+        node.create_timer(0.04, lambda: telemetry_pub.publish(telemetry(VehicleTelemetry.STATUS_ARMED)))
+        armed = len(status)
+        assert spin_until(executor, lambda: len(status) > armed + 3, TIMEOUT_S)
+        handed_back = status[-1].nominal_initialisations
+        settled = len(status)
+        assert spin_until(executor, lambda: len(status) > settled + 8, TIMEOUT_S)  # 0.8 s at 10 Hz: 8 samples
+        assert status[-1].nominal_initialisations == handed_back, "the nominal restarted with the vehicles ARMED"
 
         # A goal outside the tilt band: refused by the NMPC, the take-off goal stays in force.
         reference_pub.publish(reference(FlightMode.FLIGHT, -2.0, tilt_rad=0.6))

@@ -44,6 +44,45 @@ def test_decision_holds_then_lands_when_a_vehicle_goes_offline() -> None:
     assert logic.update_link(frozenset(), 13.0) is None and logic.mode == FlightMode.LANDING
 
 
+def _restart_rows(heights_m: list[tuple[float, float]], thrusts_n: list[tuple[float, float]]) -> dict:
+    """Recorded rows of the restart row: load heights and one vehicle's commanded thrust, (time [s], value)."""
+    from types import SimpleNamespace as Msg
+    state = [(t, Msg(pose=Msg(position=Msg(x=0.0, y=0.0, z=-h), orientation=Msg(x=0.0, y=0.0)))) for t, h in heights_m]
+    commands = [(t, Msg(tick=0, setpoints=[Msg(thrust_n=f)])) for t, f in thrusts_n]
+    return {"plant/vehicle_commands": commands, "load/state": state, "vehicles/telemetry": [],
+            "controller/setpoints": [], "controller/status": [], "controller/nominal": []}
+
+
+def test_a_thrust_step_counts_in_flight_only_with_the_load_in_the_air_on_both_sides() -> None:
+    """A touchdown inside a gap of the recorded states (a loaded recorder misses best-effort samples): the
+    motors-off step there is on the ground, not in flight; a step with the load up on both sides is in flight."""
+    from mavts_bringup.faults.hil_restart import _analyse
+    heights = [(0.01 * k, 1.0) for k in range(100)] + [(1.0, 0.03)] + [(1.5, 0.3), (1.6, 0.4)]
+    thrusts = [(0.01 * k, 14.0 if k < 120 else 0.0 if k < 155 else 0.5) for k in range(161)]
+    seen = _analyse(_restart_rows(heights, thrusts), kill_s=0.0, restart_s=None)
+    assert seen["max_thrust_step_on_ground_n"] == pytest.approx(14.0), "motors off between 0.03 m and a gap"
+    assert seen["max_thrust_step_n"] == pytest.approx(0.5) and seen["load_state_largest_gap_s"] == pytest.approx(0.5)
+    thrusts[51:51] = [(0.505, 5.0), (0.507, 8.0)]
+    seen = _analyse(_restart_rows(heights, thrusts), kill_s=0.0, restart_s=None)
+    assert seen["max_thrust_step_n"] == pytest.approx(9.0) and seen["max_thrust_step_after_kill_s"] == pytest.approx(0.505)
+    assert seen["max_thrust_step_heights_m"] == (1.0, 1.0)
+    assert seen["command_stalls"] == 0 and seen["longest_command_stall_s"] is None
+
+
+def test_a_thrust_change_across_a_stall_of_the_flight_controllers_is_reported_not_judged_per_command() -> None:
+    """The flight controllers' hand-back ramp runs on the clock: a 0.3 s stall of their process skips it, and
+    the change across the stall is reported with the stall; changes between commands close together are judged."""
+    from mavts_bringup.faults.hil_restart import COMMAND_GAP_S, _analyse
+    from mavts_swarmlink.nodes.vehicle_bridge_node import PARAMETERS
+    assert COMMAND_GAP_S == 2.0 * next(p.default for p in PARAMETERS if p.name == "keepalive_s")
+    heights = [(0.01 * k, 1.0) for k in range(300)]
+    thrusts = [(0.01 * k, 1.0) for k in range(100)] + [(1.0 + COMMAND_GAP_S + 0.2, 14.0), (1.31, 14.5)]
+    seen = _analyse(_restart_rows(heights, thrusts), kill_s=0.0, restart_s=None)
+    assert seen["max_thrust_step_n"] == pytest.approx(0.5)
+    assert seen["command_stalls"] == 1 and seen["max_thrust_change_across_stall_n"] == pytest.approx(13.0)
+    assert seen["longest_command_stall_s"] == pytest.approx(COMMAND_GAP_S + 0.21)
+
+
 # ----------------------------------------------------------------------------- the rows in the node graph
 def _installed(env: dict[str, str]) -> None:
     """Fail, saying how to install it, when an executable of the graph is missing."""
@@ -130,6 +169,7 @@ def test_a_restarted_controller_starts_from_the_measured_state(ros_env: dict[str
     assert seen["motors_off_setpoints_after_restart"] == 0, "motors-off setpoints sent with the load airborne"
     assert seen["says_nominal_from_measured_state"]
     assert seen["nominal_start_offset_m"] <= hil_restart.NOMINAL_START_BOUND_M
+    assert seen["nominal_at_reengage_offset_m"] <= hil_restart.NOMINAL_START_BOUND_M
     _height_kept_while_the_failsafe_holds(seen)
     assert seen["final_goal_error_m"] <= 0.15
     assert seen["tilt_cos_min"] >= hil_restart.TILT_COS_MIN
@@ -145,6 +185,7 @@ def test_a_restarted_swarmlink_node_is_bridged_by_the_failsafe(ros_env: dict[str
     assert seen["failsafe_after_s"] <= hil_restart.DETECTION_BOUND_S
     assert seen["max_thrust_step_n"] <= hil_restart.THRUST_JUMP_BOUND_N
     assert seen["motors_off_tracked_airborne"] == 0, "motors off with the load airborne"
+    assert seen["nominal_at_reengage_offset_m"] <= hil_restart.NOMINAL_START_BOUND_M
     _height_kept_while_the_failsafe_holds(seen)
     assert seen["final_goal_error_m"] <= 0.15
     assert seen["tilt_cos_min"] >= hil_restart.TILT_COS_MIN
@@ -153,8 +194,9 @@ def test_a_restarted_swarmlink_node_is_bridged_by_the_failsafe(ros_env: dict[str
 def test_the_fault_doc_states_the_failsafe_numbers_of_the_code() -> None:
     from mavts_swarmlink.protocol import (FAILSAFE_HEIGHT_GAIN_1_S, FAILSAFE_LANDED_SPEED_M_S, FAILSAFE_VELOCITY_GAIN_1_S,
                                           HOVER_SHARE_TIME_CONSTANT_S, OFFLINE_TIMEOUT_S)
+    from mavts_bringup.faults.hil_restart import COMMAND_GAP_S
     doc = (Path(__file__).resolve().parent.parent / "mavts_bringup" / "docs" / "faults.md").read_text()
-    for text in (f"`v_profile = 0` for the first {FAILSAFE_HOLD_S:g} s (`FAILSAFE_HOLD_S`)",
+    for text in (f"Commands more than {COMMAND_GAP_S:g} s apart",f"`v_profile = 0` for the first {FAILSAFE_HOLD_S:g} s (`FAILSAFE_HOLD_S`)",
                  f"`v_profile = {FAILSAFE_DESCENT_RATE_M_S:g} m/s` down\n  (`FAILSAFE_DESCENT_RATE_M_S`)",
                  f"`k_z = {FAILSAFE_HEIGHT_GAIN_1_S:g} 1/s`",
                  f"`k_v = {FAILSAFE_VELOCITY_GAIN_1_S:g} 1/s`",

@@ -30,12 +30,15 @@ CASES: tuple[FaultCase, ...] = (
                   "on swarmlink/link_health",
         reaction="the vehicles' failsafe (level, hover share, hold then descent) bridges the restart; no "
                  f"vehicle's commanded thrust changes by more than {hil_restart.THRUST_JUMP_BOUND_N:.2f} N "
-                 "(T_m / 4) from one command to the next while the load is airborne, the hand-back included; "
+                 "(T_m / 4) from one command to the next while the load is airborne (in the air before and "
+                 "after), the hand-back included (a change across a stall of the simulated flight "
+                 f"controllers, commands over {hil_restart.COMMAND_GAP_S:g} s apart, is reported with the stall); "
                  "the restarted controller sends nothing before its first reference (no motors-off setpoint "
                  "with the load airborne)",
         recovery="the restarted controller starts its nominal from the measured state (first nominal within "
                  f"{hil_restart.NOMINAL_START_BOUND_M:g} m of it) and says so in controller/status "
-                 "(nominal_initialised); the vehicles re-engage; the load is back at the goal",
+                 "(nominal_initialised); the vehicles re-engage, and the first nominal after they do starts "
+                 f"within {hil_restart.NOMINAL_START_BOUND_M:g} m of the load; the load is back at the goal",
         test="test/test_faults_hil.py::test_a_restarted_controller_starts_from_the_measured_state",
         run=hil_restart.run, where="hil"),
     FaultCase(
@@ -47,9 +50,10 @@ CASES: tuple[FaultCase, ...] = (
                   "frames)",
         reaction="the vehicles' failsafe bridges the restart; no vehicle's commanded thrust changes by more "
                  f"than {hil_restart.THRUST_JUMP_BOUND_N:.2f} N (T_m / 4) from one command to the next while "
-                 "the load is airborne",
+                 "the load is airborne (stalls as above)",
         recovery="the restarted node re-arms the vehicles from the reference; they re-engage after the "
-                 "recovery ticks; the load is back at the goal",
+                 f"recovery ticks, and the first nominal after they do starts within "
+                 f"{hil_restart.NOMINAL_START_BOUND_M:g} m of the load; the load is back at the goal",
         test="test/test_faults_hil.py::test_a_restarted_swarmlink_node_is_bridged_by_the_failsafe",
         run=hil_restart.run_swarmlink, where="hil"),
     FaultCase(

@@ -16,6 +16,7 @@ judged where the vehicles report it, on the bus (:mod:`mavts_bringup.faults.hil_
 """
 from __future__ import annotations
 
+import bisect
 import json
 import math
 import os
@@ -39,7 +40,11 @@ VCAN_DEVICE = Path("/sys/class/net/vcan0")
 THRUST_JUMP_BOUND_N = 0.25 * DEFAULT_MAX_THRUST_N
 """Largest change of one vehicle's commanded thrust between consecutive commands [N] (a quarter of T_m)."""
 NOMINAL_START_BOUND_M = 0.05
-"""The restarted controller's first nominal starts this close to the measured position [m]."""
+"""The restarted controller's first nominal, and the first after the hand-back, start this close to the
+measured position [m]."""
+COMMAND_GAP_S = 0.1
+"""Commands further apart than this [s] straddle a stall of the simulated flight controllers: twice the
+vehicle bridge's default ``keepalive_s`` (it republishes unchanged commands at least that often)."""
 AIRBORNE_M = 0.05
 """Higher than this above the ground the load is airborne [m]."""
 RESTART_TIMEOUT_S = 60.0
@@ -57,6 +62,16 @@ def _stamp(t) -> float:
     return t.sec + t.nanosec * 1e-9
 
 
+def _start_offset(plan, states: list) -> float | None:
+    """Distance [m] from a NominalTrajectory's first pose to the recorded load position at its stamp t_k."""
+    if plan is None or not plan.poses or not states:
+        return None
+    t_k = _stamp(plan.header.stamp)
+    measured = min(states, key=lambda row: abs(_stamp(row[1].header.stamp) - t_k))[1].pose.position
+    start = plan.poses[0].position
+    return math.dist((start.x, start.y, start.z), (measured.x, measured.y, measured.z))
+
+
 def _analyse(rows: dict, kill_s: float, restart_s: float | None) -> dict:
     commands, status, nominal, states = rows["plant/vehicle_commands"], rows["controller/status"], \
         rows["controller/nominal"], rows["load/state"]
@@ -69,19 +84,41 @@ def _analyse(rows: dict, kill_s: float, restart_s: float | None) -> dict:
     resumed = next((t for t, m in commands if t >= kill_s + 0.1 and m.tick), None)
     out["reengaged_after_s"] = None if resumed is None else resumed - kill_s
     heights = [(t, GROUND_Z_M - m.pose.position.z) for t, m in states if t >= kill_s - 1.0]
+    heights_t_s = [t for t, _h in heights]
+
+    def around(t_s: float) -> tuple[float, float]:
+        """Load heights [m] of the last state at or before ``t_s`` and of the first one at or after it."""
+        i = bisect.bisect_left(heights_t_s, t_s)
+        after = heights[i][1] if i < len(heights) else 0.0
+        before = heights[i - 1][1] if i > 0 and heights_t_s[i - 1] < t_s else after
+        return before, after
 
     def airborne(t_s: float) -> bool:
-        return next((h for ts, h in heights if ts >= t_s), 0.0) > AIRBORNE_M
+        # in the air on both sides: on a loaded machine the recorder can miss states (best effort), and a
+        # touchdown inside such a gap must not make the motors-off step look like one in flight
+        return min(around(t_s)) > AIRBORNE_M
 
     # A step counts while the load is airborne: an outage longer than the failsafe's hold and descent lands
     # the load (motors off), and the hand-back is then a take-off from the ground, reported on its own.
+    # A change across a stall of the simulated flight controllers (no command for longer than COMMAND_GAP_S:
+    # their process did not run) is not one from a command to the next: their thrust ramps run on the
+    # clock, so a stall skips part of the ramp. Such changes are reported on their own, with the stalls.
     window = [(t, m) for t, m in commands if kill_s - 1.0 <= t <= (resumed or kill_s) + 5.0]
-    steps = [(airborne(t1), max(abs(b.thrust_n - a.thrust_n) for a, b in zip(m0.setpoints, m1.setpoints)))
-             for (_t0, m0), (t1, m1) in zip(window, window[1:]) if len(m0.setpoints) == len(m1.setpoints)]
-    in_flight = [step for up, step in steps if up]
-    on_ground = [step for up, step in steps if not up]
-    out["max_thrust_step_n"] = max(in_flight) if in_flight else None
+    steps = [(airborne(t1), max(abs(b.thrust_n - a.thrust_n) for a, b in zip(m0.setpoints, m1.setpoints)), t1,
+              t1 - t0) for (t0, m0), (t1, m1) in zip(window, window[1:]) if len(m0.setpoints) == len(m1.setpoints)]
+    in_flight = [(step, t1) for up, step, t1, gap in steps if up and gap <= COMMAND_GAP_S]
+    on_ground = [step for up, step, _t1, gap in steps if not up and gap <= COMMAND_GAP_S]
+    stalls = [(gap, step) for _up, step, _t1, gap in steps if gap > COMMAND_GAP_S]
+    out["command_stalls"] = len(stalls)
+    out["longest_command_stall_s"] = max((gap for gap, _step in stalls), default=None)
+    out["max_thrust_change_across_stall_n"] = max((step for _gap, step in stalls), default=None)
+    largest = max(in_flight, default=None)
+    out["max_thrust_step_n"] = None if largest is None else largest[0]
+    out["max_thrust_step_after_kill_s"] = None if largest is None else largest[1] - kill_s
+    out["max_thrust_step_heights_m"] = None if largest is None else around(largest[1])
     out["max_thrust_step_on_ground_n"] = max(on_ground) if on_ground else None
+    gaps = [b - a for a, b in zip(heights_t_s, heights_t_s[1:])]
+    out["load_state_largest_gap_s"] = max(gaps, default=None)
     # Motors-off setpoints from the restarted controller with the load in the air: recovery_ticks of them in
     # a row would re-engage the vehicles on zero thrust, so the controller must send none before its reference.
     out["motors_off_setpoints_after_restart"] = sum(
@@ -96,12 +133,10 @@ def _analyse(rows: dict, kill_s: float, restart_s: float | None) -> dict:
         says = next((m for t, m in status if t >= restart_s and m.nominal_initialisations >= 1
                      and _stamp(m.nominal_initialised) >= restart_s), None)
         out["says_nominal_from_measured_state"] = says is not None
-        first_nominal = next((m for t, m in nominal if t >= restart_s), None)
-        if first_nominal is not None and first_nominal.poses:
-            t_k = _stamp(first_nominal.header.stamp)
-            measured = min(states, key=lambda row: abs(_stamp(row[1].header.stamp) - t_k))[1].pose.position
-            start = first_nominal.poses[0].position
-            out["nominal_start_offset_m"] = math.dist((start.x, start.y, start.z), (measured.x, measured.y, measured.z))
+        out["nominal_start_offset_m"] = _start_offset(next((m for t, m in nominal if t >= restart_s), None), states)
+    # the first plan once the vehicles track the setpoints again: its nominal starts where the load is
+    out["nominal_at_reengage_offset_m"] = None if resumed is None else _start_offset(
+        next((m for t, m in nominal if t >= resumed), None), states)
     end = [m.pose.position for t, m in states][-1:] or None
     out["final_goal_error_m"] = None if not end else math.dist((end[0].x, end[0].y, end[0].z), GOAL_M)
     return out
@@ -120,6 +155,8 @@ def _judge(d: dict) -> list[str]:
             failures.append("the restarted controller did not say it started from the measured state")
         if d.get("nominal_start_offset_m") is None or d["nominal_start_offset_m"] > NOMINAL_START_BOUND_M:
             failures.append(f"first nominal {d.get('nominal_start_offset_m')} m from the measured state")
+    if d["nominal_at_reengage_offset_m"] is None or d["nominal_at_reengage_offset_m"] > NOMINAL_START_BOUND_M:
+        failures.append(f"the nominal at the hand-back {d['nominal_at_reengage_offset_m']} m from the measured state")
     if d["tilt_cos_min"] is None or d["tilt_cos_min"] < TILT_COS_MIN:
         failures.append(f"tilt e3'R0e3 down to {d['tilt_cos_min']} (band from {TILT_COS_MIN})")
     if d["motors_off_setpoints_after_restart"]:
@@ -191,12 +228,16 @@ def _run_restart(ctx: FaultContext, name: str, node: tuple[str, str], can: str) 
     d["bounds"] = {"thrust_step_n": THRUST_JUMP_BOUND_N, "nominal_start_m": NOMINAL_START_BOUND_M,
                    "detection_s": DETECTION_BOUND_S}
     over = f"over {can}, failsafe seen on the bus: " if watch is not None else ""
+    stalled = (f" ({d['command_stalls']} stalls of the simulated flight controllers, longest "
+               f"{fmt(d['longest_command_stall_s'])} s, {fmt(d['max_thrust_change_across_stall_n'])} N across one)"
+               if d["command_stalls"] else "")
     said = (f"nominal from the measured state ({fmt(d.get('nominal_start_offset_m'))} m), said so: "
             f"{d.get('says_nominal_from_measured_state')}; " if node[1] == "controller" else "")
+    said += f"nominal at the hand-back {fmt(d['nominal_at_reengage_offset_m'])} m from the load; "
     detail = conclude(ctx.out_dir, d, failures, f"{over}failsafe {fmt(d['failsafe_after_s'])} s after the kill; restarted after "
               f"{fmt(None if d['restart_s'] is None else d['restart_s'] - kill_s)} s, setpoints again after "
               f"{fmt(d['setpoints_again_after_s'])} s, re-engaged after {fmt(d['reengaged_after_s'])} s; largest "
-              f"thrust step {fmt(d['max_thrust_step_n'])} N; {said}"
+              f"thrust step {fmt(d['max_thrust_step_n'])} N{stalled}; {said}"
               f"lowest {fmt(d['min_height_m'])} m above ground, tilt e3'R0e3 >= {fmt(d['tilt_cos_min'])}; back at the goal ({fmt(d['final_goal_error_m'])} m)")
     return FaultResult(name=name, category="node", injected=True, detected=d["failsafe_after_s"] is not None,
                        detection_time_s=d["failsafe_after_s"], behaviour_held=not failures,

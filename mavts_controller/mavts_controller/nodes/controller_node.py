@@ -20,7 +20,10 @@ and the log report). Before its first reference it sends nothing: it cannot tell
 the ground from one in the air, and motors-off setpoints to vehicles bridging a restart in
 flight in their failsafe would re-engage them on zero thrust once ``recovery_ticks`` of them
 arrived. A flight whose take-off it did not see from IDLE (a restart in flight) gets no
-setpoints until its first plan, so the vehicles stay in their failsafe meanwhile. A reference the NMPC refuses (not
+setpoints until its first plan, so the vehicles stay in their failsafe meanwhile. While ``vehicles/telemetry``
+reports every vehicle in its failsafe (none tracks the setpoints: a restart, a stalled link), each MPC sample
+starts the nominal again from the measured state, and the first sample after they take the setpoints back
+does too, so the tube starts where the load is. A reference the NMPC refuses (not
 admissible) is reported and the last valid one stays in force. Without a
 fresh load state no setpoints are sent, so the vehicles enter their own
 failsafe (mavts_swarmlink.vehicle_endpoint). Each load-state sample passes
@@ -43,9 +46,9 @@ from rclpy.node import Node
 from mavts_controller.controller_setup import ControllerSpec, build_tube_mpc
 from mavts_controller.decision import FlightMode
 from mavts_controller.mpc.worker import MpcRequest, MpcWorker
-from mavts_controller.nodes.conversions import (load_sample_from_msg, load_state_from_msg, nominal_to_msg,
-                                                reference_from_msg, seconds_to_time, setpoints_to_msg, status_to_msg,
-                                                telemetry_from_msg)
+from mavts_controller.nodes.conversions import (every_vehicle_in_failsafe, load_sample_from_msg, load_state_from_msg,
+                                                nominal_to_msg, reference_from_msg, seconds_to_time, setpoints_to_msg,
+                                                status_to_msg, telemetry_from_msg)
 from mavts_controller.nodes.mission_params import MISSION_PARAMETERS
 from mavts_controller.nodes.node_params import (COMMAND_QOS, CONTROL_QOS, DIAGNOSTIC_QOS, ParameterError, ParamSpec,
                                                 declare_parameters, run_nodes)
@@ -125,6 +128,7 @@ class ControllerNode(Node):
         self._state_stamp = None
         self._state_time_s = -np.inf
         self._vehicle_states: dict = {}
+        self._vehicles_in_failsafe = False           # the last telemetry had every vehicle in its failsafe
         self._mode = FlightMode.IDLE                 # reported as IDLE until a reference says otherwise
         self._have_reference = False                 # no setpoints of any kind before the first reference
         self._reference: LoadReference | None = None       # last one the NMPC accepted
@@ -191,6 +195,14 @@ class ControllerNode(Node):
             self._vehicle_states.update(telemetry_from_msg(message))
         except ValueError as error:
             self.get_logger().warning(f"vehicles/telemetry dropped: {error}", throttle_duration_sec=1.0)
+            return
+        # While every vehicle flies its own failsafe none of the setpoints act, and the load moves away from
+        # any nominal: each MPC sample starts the nominal again from the measured state, and so does the
+        # first one after the vehicles take the setpoints back, so the tube starts where the load is.
+        failsafe = every_vehicle_in_failsafe(message, self._n)
+        if failsafe or self._vehicles_in_failsafe:
+            self._needs_reset = True
+        self._vehicles_in_failsafe = failsafe
 
     def _on_reference(self, message: LoadReferenceMsg) -> None:
         try:
@@ -279,7 +291,8 @@ class ControllerNode(Node):
                 self._restarting = False
                 self._initialised = (time.time(), self._initialised[1] + 1)
                 self.get_logger().info(f"nominal started from the measured state (Algorithm 1), t_k = "
-                                       f"{result.t_s:.2f} s: p0 = {np.round(result.plan.states[0][:3], 3).tolist()} m")
+                                       f"{result.t_s:.2f} s: p0 = {np.round(result.plan.states[0][:3], 3).tolist()} m",
+                                       throttle_duration_sec=1.0)  # every sample while the vehicles fly failsafe
             self._reference = result.reference
             solution = result.plan.solution
             if not solution.success:

@@ -183,6 +183,12 @@ def telemetry_from_msg(message: VehicleTelemetryArray) -> dict[int, VehicleState
     return states
 
 
+def every_vehicle_in_failsafe(message: VehicleTelemetryArray, n: int) -> bool:
+    """Whether the message reports all ``n`` vehicles with ``STATUS_FAILSAFE``: none tracks the setpoints."""
+    failsafe = {int(v.vehicle_id) for v in message.vehicles if v.status & VehicleTelemetry.STATUS_FAILSAFE}
+    return failsafe >= set(range(1, n + 1))
+
+
 def tube_to_msg(tube: TubeRadii) -> TubeRadiiMsg:
     return TubeRadiiMsg(attitude_error=float(tube.attitude_error),
                         angular_velocity_rad_s=float(tube.angular_velocity_rad_s),
