@@ -250,20 +250,22 @@ def test_a_reference_position_given_as_a_column_is_the_same_goal(
     assert column.terminal_constraint_active == flat.terminal_constraint_active
 
 
-def test_the_solver_gets_the_widened_tilt_band_after_a_cold_start_outside_it(
+def test_the_solver_gets_the_shifted_tilt_band_after_a_cold_start_outside_it(
         mpc: NominalMpc, scripted: ScriptedBackend, monkeypatch: pytest.MonkeyPatch) -> None:
     """D3b: the paper's start (e3ᵀR0e3 = 0.8442) lies above the nominal band [0.81, 0.84]; with
-    tilt_entry_s = 1 s the band handed to the solver contains it at the start and has shrunk halfway
-    after 0.5 s."""
+    tilt_entry_s = 1 s the band handed to the solver is shifted up to hold it on its upper edge at the
+    start and has slid halfway back after 0.5 s, both edges."""
     monkeypatch.setattr(mpc, "config", dataclasses.replace(mpc.config, tilt_entry_s=1.0))
     tilt0 = float(R_START[2, 2])
     assert tilt0 > 0.84
     mpc.solve(start_state(), GOAL, 5.0)
     mpc.solve(start_state(), GOAL, 5.5)
     first, later = scripted.parameters
+    above = tilt0 - 0.84
     assert (bound_parameter(mpc, first, "tilt_lo"), bound_parameter(mpc, first, "tilt_hi")) == pytest.approx(
-        (0.81, tilt0), abs=1e-12)
-    assert bound_parameter(mpc, later, "tilt_hi") == pytest.approx(0.84 + 0.5 * (tilt0 - 0.84), abs=1e-12)
+        (0.81 + above, tilt0), abs=1e-12)
+    assert (bound_parameter(mpc, later, "tilt_lo"), bound_parameter(mpc, later, "tilt_hi")) == pytest.approx(
+        (0.81 + 0.5 * above, 0.84 + 0.5 * above), abs=1e-12)
 
 
 class FakeClock:

@@ -72,12 +72,27 @@ def test_campaign_and_guarantee_blocks_render_a_summary(tmp_path):
            "worst_max_attitude_tube_excursion_ratio": 0.25, "p99_max_attitude_tube_excursion_ratio": 0.2,
            "worst_wrench_outside_admissible_fraction": 0.05, "p99_wrench_outside_admissible_fraction": 0.04,
            "worst_max_wrench_outside_admissible.force_N": 12.5, "worst_max_wrench_outside_admissible.torque_Nm": 0.0,
-           "attitude_tracking": {"worst_delta_R_p99": 0.25}}
+           "attitude_tracking": {"worst_delta_R_p99": 0.25}, "worst_min_obstacle_clearance_m": 0.2154,
+           "worst_margins": {"load_tilt": -0.000012, "joint_range": 0.01153}}
     (tmp_path / "s.json").write_text(json.dumps({"rows": [row], "trials_per_tau": 4, "seeds": [0, 3],
-                                                 "scenario": "paper"}))
+                                                 "scenario": "paper", "cluster": "LocalCluster(2 workers)",
+                                                 "wall_time_s": 10.0}))
     renderer = doc_blocks.Renderer(tmp_path)
     body = renderer.render("campaign s.json")
     assert "| 0.041 | 4 | 4 | 3 | 0.25 (0.20) | 0.50 (0.40) | n/a (n/a) |" in body and "12.50 / 0.00" in body
+    body = renderer.render("record s.json")
+    assert "| 0.041 | 50 / 50 | 4 | 4 | 3 | 0.215 | n/a | n/a | -0.00001 / +0.0115 | n/a | 0.250 |" in body
+    assert "4 trials (seeds 0-3 per T_a, scenario paper, 2 workers): wall time 10 s (5.00 s per trial and worker)." in body
+    with_set = {"rows": [dict(row, set={"airframe.mpc.options.tilt_margin": 0.0225}),
+                         dict(row, actuator_time_constant_s=0.09, set={"airframe.mpc.options.tilt_entry_edges": "near"})],
+                "seeds": [0, 3], "scenario": "paper"}
+    (tmp_path / "set.json").write_text(json.dumps(with_set))
+    assert "| set | T_a [s] |" in renderer.render("record set.json")
+    assert "| tilt_margin 0.0225 | 0.041 | 50 / 50 | 4 |" in renderer.render("record set.json")
+    assert "| tilt_entry_edges near | 0.090 | — | 4 |" in renderer.render("record set.json"), "not a T_a of the paper"
+    with_set["scenario"] = "paper_fig7"  # the record is 5.1.1's scenario's: no paper column elsewhere
+    (tmp_path / "set.json").write_text(json.dumps(with_set))
+    assert "| tilt_margin 0.0225 | 0.041 | 4 |" in renderer.render("record set.json")
     body = renderer.render("guarantee paper_6quad s.json")
     from mavts_controller.tools import model_report
     rep = model_report.build_report("paper_6quad", 0.25)
@@ -95,6 +110,8 @@ def test_campaign_and_guarantee_blocks_render_a_summary(tmp_path):
     ("weather today", "kind 'weather' unknown"),
     ("campaign missing.json", "no file missing.json"),
     ("guarantee paper_6quad", "needs 'guarantee CONFIG FILE'"),
+    ("record", "needs 'record FILE'"),
+    ("compare a.json b.json", "needs 'compare FILE'"),
 ])
 def test_bad_block_specs_name_the_problem(renderer, spec, message):
     with pytest.raises(ValueError, match=re.escape(message)):
@@ -137,3 +154,43 @@ def test_readme_is_the_front_door():
         assert folder in layout, folder
     for doc in re.findall(r"\]\(([^)#]+\.md)\)", text):
         assert (REPO / doc).is_file(), f"README links to a missing {doc}"
+
+
+def test_the_lemma_3_figures_the_sets_doc_argues_from_are_the_campaigns():
+    """model_and_sets.md argues from the 250-trial campaign's Lemma 3 figures: they are the kept summary's."""
+    rows = json.loads((REPO / "docs" / "results" / "campaign_paper_250.json").read_text())["rows"]
+
+    def worst(key: str) -> float:
+        return max(r["attitude_tracking"][key] for r in rows)
+    text = " ".join((REPO / "mavts_controller" / "docs" / "model_and_sets.md").read_text().split())
+    assert f"‖(R_i − R̄_i)e3‖ p99 {worst('worst_delta_R_p99'):.2f};" in text
+    assert f"equivalent to Δ_R {worst('worst_delta_R_equivalent_torque'):.3f};" in text
+    assert (f"up to {worst('worst_force_error_window_max_N'):.0f} N, equivalent to Δ_R "
+            f"{worst('worst_delta_R_equivalent_force'):.2f}.") in text
+
+
+def test_the_stability_limit_the_study_doc_states_is_the_sweeps():
+    summary = json.loads((REPO / "docs" / "results" / "campaign_paper_sweep.json").read_text())
+    first = summary["first_unstable_actuator_time_constant_s"]
+    held = max(r["actuator_time_constant_s"] for r in summary["rows"] + summary["sweep_rows"]
+               if r["stable"] == r["trials"] and r["actuator_time_constant_s"] < first)
+    text = " ".join((REPO / "mavts_plant" / "docs" / "study_results.md").read_text().split())
+    assert f"Ours holds to T_a = {held:g} s and is lost at {first:g} s" in text
+
+
+def test_compare_block_renders_one_column_per_controller(tmp_path):
+    def run(controller: str, clearance: float) -> dict:
+        margin = {"min_margin": -0.07, "violated": True}
+        return {"controller": controller, "stable": controller == "tube_mpc", "constraints_fulfilled": False,
+                "min_obstacle_clearance_m": clearance, "position_overshoot_m": 0.0, "final_position_error_m": 0.03,
+                "final_attitude_error_rad": 0.02, "max_tube_excursion_ratio": None, "actuator_time_constant_s": 0.041,
+                "constraints": {k: margin for k in ("load_tilt", "joint_range", "thrust", "angular_rate")}}
+    (tmp_path / "c.json").write_text(json.dumps({"seed": 1, "scenario": "paper", "config": "paper_6quad",
+                                                 "runs": {"baseline": run("baseline", -1.3921),
+                                                          "tube_mpc": run("tube_mpc", 0.2444)}}))
+    body = doc_blocks.Renderer(tmp_path).render("compare c.json")
+    assert "|  | baseline | tube_mpc |" in body
+    assert "| min obstacle clearance [m] | -1.392 | 0.244 |" in body
+    assert "| stable / constraints fulfilled | False / False | True / False |" in body
+    assert "| margins tilt / joint / thrust / rate | -0.070 / -0.070 / -0.070 / -0.070 |" in body
+    assert "Scenario paper, seed 1, T_a 0.041 s." in body

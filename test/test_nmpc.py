@@ -370,26 +370,36 @@ def test_symbolic_attitude_error_is_lee_sign() -> None:
 
 
 def test_a_cold_start_outside_the_tilt_band_enters_it_gradually() -> None:
-    """D3b: the band is widened to contain the start and shrinks back within tilt_entry_s."""
+    """D3b: the band is shifted to hold the start at its edge and slides back within tilt_entry_s."""
     entry = NominalMpc(MODEL, constraints(), weights(), MpcConfig(time_budget_s=math.inf, tilt_entry_s=1.0))
     plain = NominalMpc(MODEL, constraints(), weights(), NO_BUDGET)
     tilt0 = float(R_START[2, 2])
     assert tilt0 > 0.84  # the paper's start lies above the nominal band
-    widened = entry.solve(start_state(), GOAL, 5.0)
-    assert entry.tilt_band(5.0) == pytest.approx((0.81, tilt0))
-    assert entry.tilt_band(5.5) == pytest.approx((0.81, 0.84 + 0.5 * (tilt0 - 0.84)))
+    entered = entry.solve(start_state(), GOAL, 5.0)
+    above = tilt0 - 0.84
+    assert entry.tilt_band(5.0) == pytest.approx((0.81 + above, tilt0))
+    assert entry.tilt_band(5.5) == pytest.approx((0.81 + 0.5 * above, 0.84 + 0.5 * above))
     assert entry.tilt_band(6.0) == pytest.approx((0.81, 0.84))
     assert entry.tilt_band(9.0) == pytest.approx((0.81, 0.84))
     plain.solve(start_state(), GOAL, 5.0)
     assert plain.tilt_band(5.0) == pytest.approx((0.81, 0.84))  # tilt_entry_s = 0: the nominal band at once
-    # the plan keeps the widened band without slack (its effect in closed loop:
-    # docs/nmpc.md D3b, measured over the campaign)
-    assert np.max(widened.slacks[:, 0]) < 1e-6
-    assert np.all(widened.states[:, nm.ROT][:, 8] <= tilt0 + 1e-6)
+    # the plan keeps the shifted band without slack, on both edges: it leaves the start no faster than the
+    # band slides (its effect in closed loop: docs/nmpc.md D3b, measured over the campaign)
+    assert np.max(entered.slacks[:, 0]) < 1e-6
+    tilts = entered.states[:, nm.ROT][:, 8]
+    assert np.all(tilts <= tilt0 + 1e-6) and np.all(tilts >= 0.81 + above - 1e-6)
     entry.reset()
     assert entry.tilt_band(5.0) == pytest.approx((0.81, 0.84))
+    # tilt_entry_edges "near": only the start's edge widens, the far one stays (what D3b argues against)
+    near = NominalMpc(MODEL, constraints(), weights(),
+                      MpcConfig(time_budget_s=math.inf, tilt_entry_s=1.0, tilt_entry_edges="near"))
+    near.solve(start_state(), GOAL, 5.0)
+    assert near.tilt_band(5.0) == pytest.approx((0.81, tilt0))
+    assert near.tilt_band(5.5) == pytest.approx((0.81, 0.84 + 0.5 * above))
     with pytest.raises(ValueError, match="tilt_entry_s"):
         MpcConfig(tilt_entry_s=-1.0)
+    with pytest.raises(ValueError, match="tilt_entry_edges must be one of"):
+        MpcConfig(tilt_entry_edges="far")
 
 
 @pytest.mark.parametrize("clock, overrun", [("wall", True), ("cpu", False)])

@@ -82,4 +82,5 @@ mpc:                                    # NMPC settings (docs/nmpc.md)
     first_solve_iterations: 20
     qp_tolerance: 1.0e-4
     tilt_margin: 0.02                   # nominal band = [a + 0.02, b - 0.02] = [0.82, 0.83]: D3 of docs/nmpc.md
-    tilt_entry_s: 1.0                   # a start outside that band: widened band shrinking to it in 1 s (D3b)
+    tilt_entry_s: 1.0                   # a start outside that band: the band shifted to it, sliding back in 1 s (D3b)
+    tilt_entry_edges: both              # both edges of that band move ("near": only the start's side widens; D3b)

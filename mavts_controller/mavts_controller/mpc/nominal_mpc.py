@@ -65,9 +65,12 @@ class TiltEntry:
     The paper's start (e3ᵀR0e3 = 0.8442) is inside its band [0.8, 0.85] but
     outside the narrowed nominal band; imposing that band at once makes the
     first plan a 0.2 s bang-bang tilt manoeuvre (±4.6 N·m) that the lagging
-    vehicles overshoot by 0.02 in e3ᵀR0e3, out of the paper's band. Widening
-    the band to contain the start and shrinking it linearly lets the nominal
-    enter it at a rate the vehicles can follow.
+    vehicles overshoot by 0.02 in e3ᵀR0e3, out of the paper's band. Shifting
+    the band (both edges) so that the start lies on its edge, and sliding it
+    back linearly, lets the nominal enter it at a rate the vehicles can follow:
+    the far edge moves too, so the nominal cannot leave the start faster than
+    the band slides (with the far edge in place it reaches it within 0.3 s, and
+    a load lagging at T_a >= 0.061 s undershoots the paper's band).
     """
 
     t0_s: float
@@ -80,9 +83,13 @@ class TiltEntry:
         above = max(0.0, tilt_cos - constraints.tilt_cos_max)
         return cls(float(t_s), below, above) if below > 0.0 or above > 0.0 else None
 
-    def band(self, lo: float, hi: float, t_s: float, entry_s: float) -> tuple[float, float]:
+    def band(self, lo: float, hi: float, t_s: float, entry_s: float, edges: str = "both") -> tuple[float, float]:
+        """The entry band at ``t_s``: ``edges`` ``"both"`` shifts the band, ``"near"`` widens its near edge."""
         left = 0.0 if entry_s <= 0.0 else max(0.0, 1.0 - (t_s - self.t0_s) / entry_s)
-        return lo - self.below_lo * left, hi + self.above_hi * left
+        if edges == "near":
+            return lo - self.below_lo * left, hi + self.above_hi * left
+        shift = (self.above_hi - self.below_lo) * left
+        return lo + shift, hi + shift
 
 
 class NominalMpc:
@@ -188,14 +195,14 @@ class NominalMpc:
     def tilt_band(self, t_s: float) -> tuple[float, float]:
         """Tilt band imposed on the nominal at sample time ``t_s`` [s] (D3b of docs/nmpc.md).
 
-        The nominal band of the constraints, widened after a cold start from
-        outside it so that it contains the start, by an amount that shrinks
+        The nominal band of the constraints, shifted after a cold start from
+        outside it so that the start lies on its edge, by an amount that shrinks
         linearly to zero within ``config.tilt_entry_s``.
         """
         lo, hi = self.constraints.tilt_cos_min, self.constraints.tilt_cos_max
         if self._entry is None:
             return lo, hi
-        return self._entry.band(lo, hi, t_s, self.config.tilt_entry_s)
+        return self._entry.band(lo, hi, t_s, self.config.tilt_entry_s, self.config.tilt_entry_edges)
 
     def parameters(self, p_d: np.ndarray, R_d: np.ndarray, terminal_active: bool,
                    tilt_band: tuple[float, float] | None = None) -> np.ndarray:

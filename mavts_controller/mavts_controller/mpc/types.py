@@ -173,6 +173,7 @@ class MpcConstraints:
 
 
 BUDGET_CLOCKS = ("wall", "cpu")
+TILT_ENTRY_EDGES = ("both", "near")
 
 
 @dataclass(frozen=True)
@@ -210,8 +211,11 @@ class MpcConfig:
         solving thread's CPU time so that a run's results do not depend on
         what else the machine is doing (a preempted solve is not an overrun).
     tilt_entry_s : a cold start outside the nominal tilt band gets a band
-        widened to contain it, shrinking linearly to the nominal band within
-        this time [s] (0 = the nominal band at once; decision D3b of docs/nmpc.md).
+        shifted to hold it on its edge, sliding linearly back to the nominal band
+        within this time [s] (0 = the nominal band at once; decision D3b of docs/nmpc.md).
+    tilt_entry_edges : ``"both"`` (default): the entry band's edges move together
+        (the nominal band shifted); ``"near"``: only the edge next to the start
+        moves (the band widened), the far one stays where it is (D3b says why not).
     """
 
     horizon_steps: int = 7
@@ -231,6 +235,7 @@ class MpcConfig:
     ipopt_tolerance: float = 1e-6
     ipopt_max_iterations: int = 200
     tilt_entry_s: float = 0.0
+    tilt_entry_edges: str = "both"
     budget_clock: str = "wall"
 
     def __post_init__(self) -> None:
@@ -257,6 +262,8 @@ class MpcConfig:
             raise ValueError(f"budget_clock must be one of {BUDGET_CLOCKS}, got {self.budget_clock!r}")
         if not (math.isfinite(float(self.tilt_entry_s)) and 0.0 <= float(self.tilt_entry_s) <= 10.0):
             raise ValueError(f"tilt_entry_s must be in [0, 10] s, got {self.tilt_entry_s}")
+        if self.tilt_entry_edges not in TILT_ENTRY_EDGES:
+            raise ValueError(f"tilt_entry_edges must be one of {TILT_ENTRY_EDGES}, got {self.tilt_entry_edges!r}")
         if not (isinstance(self.obstacle_slots, int) and 0 <= self.obstacle_slots <= 16):
             raise ValueError(f"obstacle_slots must be an int in [0, 16], got {self.obstacle_slots}")
 

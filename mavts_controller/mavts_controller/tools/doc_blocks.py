@@ -16,7 +16,8 @@ so that no doc disagrees with ``scripts/mavts model``::
 The kinds are ``model CONFIG KEY...`` (dotted keys of ``model_report``; see
 ``model_report.LABELS``), ``bench FILE`` (a path relative to the repository
 root), ``campaign FILE`` (a campaign's ``summary.json`` kept in the repository:
-every tube per T_a) and ``guarantee CONFIG FILE`` (design, worst-case and measured
+every tube per T_a), ``record FILE`` (the same file against the paper's record), ``compare FILE`` (a
+``scripts/mavts compare`` result) and ``guarantee CONFIG FILE`` (design, worst-case and measured
 tube side by side; ``guarantee_table``). ``--check`` writes nothing and exits 1 naming every stale block; without
 FILE every ``*.md`` of the repository is visited. The node parameter tables
 have their own generator (``mavts_controller.nodes.node_param_docs``, it needs
@@ -58,7 +59,8 @@ class Renderer:
         self.root = root
         self._reports: dict[str, dict[str, Any]] = {}
         self._kinds: dict[str, Callable[[list[str]], str]] = {"model": self.model, "bench": self.bench,
-                                                              "campaign": self.campaign,
+                                                              "campaign": self.campaign, "record": self.record,
+                                                              "compare": self.compare,
                                                               "guarantee": self.guarantee}
 
     def render(self, spec: str) -> str:
@@ -92,6 +94,20 @@ class Renderer:
         if len(args) != 1:
             raise ValueError(f"a campaign block needs 'campaign FILE', got {args}")
         table = guarantee_table.campaign_table(self._json("campaign", args[0]))
+        return f"{table}\n(from `{args[0]}`; regenerate with `scripts/mavts docs`)\n"
+
+    def record(self, args: list[str]) -> str:
+        """``record FILE``: a campaign summary against the paper's record, with its wall time."""
+        if len(args) != 1:
+            raise ValueError(f"a record block needs 'record FILE', got {args}")
+        table = guarantee_table.record_table(self._json("record", args[0]))
+        return f"{table}\n(from `{args[0]}`; regenerate with `scripts/mavts docs`)\n"
+
+    def compare(self, args: list[str]) -> str:
+        """``compare FILE``: a ``scripts/mavts compare`` result, one column per controller."""
+        if len(args) != 1:
+            raise ValueError(f"a compare block needs 'compare FILE', got {args}")
+        table = guarantee_table.compare_table(self._json("compare", args[0]))
         return f"{table}\n(from `{args[0]}`; regenerate with `scripts/mavts docs`)\n"
 
     def guarantee(self, args: list[str]) -> str:
