@@ -194,3 +194,16 @@ def test_compare_block_renders_one_column_per_controller(tmp_path):
     assert "| stable / constraints fulfilled | False / False | True / False |" in body
     assert "| margins tilt / joint / thrust / rate | -0.070 / -0.070 / -0.070 / -0.070 |" in body
     assert "Scenario paper, seed 1, T_a 0.041 s." in body
+
+
+@pytest.mark.parametrize("name", ["record_joint_cone_0.72_seeds_0-49.json", "record_joint_cone_0.72_seeds_5000-5049.json"])
+def test_the_narrower_joint_cone_rows_hold_the_papers_cone_as_the_study_doc_says(name):
+    """study_results.md item 4: judged against 0.72, every row's worst joint margin is above -0.02 and every
+    other worst margin positive, so every trial holds the paper's 0.7."""
+    summary = json.loads((REPO / "docs" / "results" / name).read_text())
+    assert {r["set"]["scenario.constraints.joint_cos_min"] for r in summary["rows"]} == {0.72}
+    for row in summary["rows"]:
+        margins = row["worst_margins"]
+        assert margins["joint_range"] > -0.02 and row["stable"] == row["trials"], row["actuator_time_constant_s"]
+        assert all(margins[k] > 0.0 for k in ("load_tilt", "thrust", "angular_rate")), row["actuator_time_constant_s"]
+        assert row["worst_min_obstacle_clearance_m"] > 0.0
