@@ -147,12 +147,14 @@ def test_a_silent_vehicle_is_marked_offline_and_the_load_lands(ros_env: dict[str
 
 def _height_kept_while_the_failsafe_holds(seen: dict) -> None:
     """The load keeps its hover height while the vehicles' failsafe is in its hold phase; an outage longer
-    than ``FAILSAFE_HOLD_S`` lets it descend at the failsafe's rate (to the ground, at most), never fall."""
+    than ``FAILSAFE_HOLD_S`` lets it descend at the failsafe's rate (to the ground, at most), never fall.
+    The outage lasts until the vehicles take the setpoints back (re-engaged), which on a loaded machine can
+    be a second after the restarted node first publishes them (discovery)."""
     from mavts_bringup.faults.hil_flight import GOAL_M
     from mavts_bringup.faults.hil_node import RATE_BAND_M_S
     hover_m = -GOAL_M[2]
-    descended_m = max(0.0, seen["setpoints_again_after_s"] - FAILSAFE_HOLD_S) * (FAILSAFE_DESCENT_RATE_M_S
-                                                                                + RATE_BAND_M_S)
+    descended_m = max(0.0, seen["reengaged_after_s"] - FAILSAFE_HOLD_S) * (FAILSAFE_DESCENT_RATE_M_S
+                                                                           + RATE_BAND_M_S)
     assert seen["min_height_m"] >= min(hover_m - 0.2, hover_m - descended_m - 0.2), seen
     assert seen["min_height_m"] > -0.01, "below the ground"
 
