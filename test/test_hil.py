@@ -381,7 +381,18 @@ def check_real_flight(metrics: dict, out: Path) -> None:
     for name, entry in metrics["constraints"].items():
         assert not entry["violated"], (name, entry)
     assert metrics["min_obstacle_clearance_m"] > 0.0
-    assert metrics["link"]["vehicles_online_min"] == metrics["link"]["vehicles"] == 3
+    link = metrics["link"]
+    assert link["vehicles_online_end"] == link["vehicles"] == 3
+    if link["vehicles_online_min"] < 3:
+        # Offline is right only where the load side heard no frame for the offline timeout: a stall of
+        # the whole machine (every process of the graph frozen, seen once on a loaded CI machine: 0.33 s),
+        # which this test cannot prevent; a link that drops vehicles while frames flow fails.
+        import numpy as np
+        from mavts_bringup.hil_graph import CAN_LOG_FILE
+        from mavts_bringup.hil_metrics import read_can_log
+        from mavts_swarmlink.protocol import OFFLINE_TIMEOUT_S
+        silence_s = float(np.diff(read_can_log(out / CAN_LOG_FILE).t_s).max())
+        assert silence_s >= 0.9 * OFFLINE_TIMEOUT_S, (link, f"longest silence on the bus {silence_s:.3f} s")
     assert metrics["latency_ms"]["samples"] > 100
     assert metrics["mpc"]["solves"] > 10
     # The recording holds the flight itself, not only what the metrics used.
