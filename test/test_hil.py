@@ -385,8 +385,8 @@ def check_real_flight(metrics: dict, out: Path) -> None:
     assert link["vehicles_online_end"] == link["vehicles"] == 3
     if link["vehicles_online_min"] < 3:
         # Offline is right only where the load side heard no frame for the offline timeout: a stall of
-        # the whole machine (every process of the graph frozen, seen once on a loaded CI machine: 0.33 s),
-        # which this test cannot prevent; a link that drops vehicles while frames flow fails.
+        # the whole machine (every process of the graph frozen at once), which this test cannot
+        # prevent; a link that drops vehicles while frames flow fails.
         import numpy as np
         from mavts_bringup.hil_graph import CAN_LOG_FILE
         from mavts_bringup.hil_metrics import read_can_log
