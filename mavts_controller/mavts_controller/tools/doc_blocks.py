@@ -89,26 +89,23 @@ class Renderer:
             raise ValueError(f"{kind} block: no file {name}")
         return json.loads(path.read_text())
 
+    def _file_table(self, kind: str, args: list[str], table) -> str:
+        """``KIND FILE``: ``table`` of the JSON file, with where it came from."""
+        if len(args) != 1:
+            raise ValueError(f"a {kind} block needs '{kind} FILE', got {args}")
+        return f"{table(self._json(kind, args[0]))}\n(from `{args[0]}`; regenerate with `scripts/mavts docs`)\n"
+
     def campaign(self, args: list[str]) -> str:
         """``campaign FILE``: every tube per T_a of a campaign summary."""
-        if len(args) != 1:
-            raise ValueError(f"a campaign block needs 'campaign FILE', got {args}")
-        table = guarantee_table.campaign_table(self._json("campaign", args[0]))
-        return f"{table}\n(from `{args[0]}`; regenerate with `scripts/mavts docs`)\n"
+        return self._file_table("campaign", args, guarantee_table.campaign_table)
 
     def record(self, args: list[str]) -> str:
         """``record FILE``: a campaign summary against the paper's record, with its wall time."""
-        if len(args) != 1:
-            raise ValueError(f"a record block needs 'record FILE', got {args}")
-        table = guarantee_table.record_table(self._json("record", args[0]))
-        return f"{table}\n(from `{args[0]}`; regenerate with `scripts/mavts docs`)\n"
+        return self._file_table("record", args, guarantee_table.record_table)
 
     def compare(self, args: list[str]) -> str:
         """``compare FILE``: a ``scripts/mavts compare`` result, one column per controller."""
-        if len(args) != 1:
-            raise ValueError(f"a compare block needs 'compare FILE', got {args}")
-        table = guarantee_table.compare_table(self._json("compare", args[0]))
-        return f"{table}\n(from `{args[0]}`; regenerate with `scripts/mavts docs`)\n"
+        return self._file_table("compare", args, guarantee_table.compare_table)
 
     def guarantee(self, args: list[str]) -> str:
         """``guarantee CONFIG FILE``: design, worst-case and measured tube of a campaign summary."""

@@ -104,7 +104,7 @@ def record_table(summary: dict[str, Any]) -> str:
         return _g(max((t[key] for t in tracking if t.get(key) is not None), default=None), ".3g")
 
     lemma3 = (f"Lemma 3's quantities, worst over these trials (`metrics.json` `attitude_tracking`): per-vehicle "
-              f"‖(R_i − R̄_i)e3‖ p99 {worst('worst_delta_R_p99')}, max {worst('worst_delta_R_max')}; force error "
+              f"‖(R_i − R̄_i)e3‖ p99 {_g(measured_delta_R(summary), '.3g')}, max {worst('worst_delta_R_max')}; force error "
               f"‖Σ(Υ_i − Ῡ_i)‖ averaged over the position loop's time constant up to "
               f"{worst('worst_force_error_window_max_N')} N (Δ_R-equivalent {worst('worst_delta_R_equivalent_force')}), "
               f"torque error over the attitude loop's up to {worst('worst_torque_error_window_max_Nm')} N m "
